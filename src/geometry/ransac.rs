@@ -9,6 +9,7 @@
 //! same input and seed give the same output for any thread count, and for any scorer that
 //! implements the documented semantics.
 
+use std::collections::VecDeque;
 use std::time::Instant;
 
 use nalgebra::Matrix3;
@@ -106,6 +107,8 @@ const STREAM_INNER_LO: u64 = 3 << 40;
 const DEGENSAC_SAMPLE_FACTOR: f64 = 1.5;
 /// Plane-and-parallax hypotheses per degenerate sample (pairs of off-plane points).
 const DEGENSAC_PAIRS: usize = 64;
+/// Samples from which hypothesis generation is spread over threads.
+const PARALLEL_SAMPLES: usize = 128;
 
 struct Fit<'a> {
     kind: ModelKind,
@@ -119,6 +122,8 @@ struct Fit<'a> {
     config: &'a RansacConfig,
     scorer: &'a mut dyn HypothesisScorer,
     timings: Timings,
+    /// End (exclusive sample index) of the samples scored ahead for a batch-preferring scorer.
+    ahead_end: usize,
 }
 
 impl Fit<'_> {
@@ -176,46 +181,99 @@ impl Fit<'_> {
         let kind = self.kind;
         let (nc, nd) = (&self.nc, &self.nd);
         let (pc, pd) = (&self.norm_current, &self.norm_desired);
-        let per_sample: Vec<Vec<Hypothesis>> = (start..start + count)
-            .into_par_iter()
-            .map(|index| {
-                let mut rng = CounterRng::new(seed, index as u64);
-                let mut sample = [0usize; 7];
-                let s = kind.sample_size();
-                rng.distinct(n, &mut sample[..s]);
-                match kind {
-                    ModelKind::Fundamental => {
-                        let c: [[f64; 2]; 7] = std::array::from_fn(|k| pc[sample[k]]);
-                        let d: [[f64; 2]; 7] = std::array::from_fn(|k| pd[sample[k]]);
-                        seven_point_raw(&c, &d)
-                            .into_iter()
-                            .filter_map(|f| {
-                                normalize_frobenius(&(nd.transform.transpose() * f * nc.transform))
-                            })
-                            .map(|model| Hypothesis {
-                                model,
-                                sample,
-                                index,
-                            })
-                            .collect()
-                    }
-                    ModelKind::Homography => {
-                        let c: [[f64; 2]; 4] = std::array::from_fn(|k| pc[sample[k]]);
-                        let d: [[f64; 2]; 4] = std::array::from_fn(|k| pd[sample[k]]);
-                        four_point_raw(&c, &d)
-                            .and_then(|h| normalize_frobenius(&(nd.inverse * h * nc.transform)))
-                            .map(|model| Hypothesis {
-                                model,
-                                sample,
-                                index,
-                            })
-                            .into_iter()
-                            .collect()
-                    }
+        let one_sample = |index: usize| -> Vec<Hypothesis> {
+            let mut rng = CounterRng::new(seed, index as u64);
+            let mut sample = [0usize; 7];
+            let s = kind.sample_size();
+            rng.distinct(n, &mut sample[..s]);
+            match kind {
+                ModelKind::Fundamental => {
+                    let c: [[f64; 2]; 7] = std::array::from_fn(|k| pc[sample[k]]);
+                    let d: [[f64; 2]; 7] = std::array::from_fn(|k| pd[sample[k]]);
+                    seven_point_raw(&c, &d)
+                        .into_iter()
+                        .filter_map(|f| {
+                            normalize_frobenius(&(nd.transform.transpose() * f * nc.transform))
+                        })
+                        .map(|model| Hypothesis {
+                            model,
+                            sample,
+                            index,
+                        })
+                        .collect()
                 }
-            })
-            .collect();
+                ModelKind::Homography => {
+                    let c: [[f64; 2]; 4] = std::array::from_fn(|k| pc[sample[k]]);
+                    let d: [[f64; 2]; 4] = std::array::from_fn(|k| pd[sample[k]]);
+                    four_point_raw(&c, &d)
+                        .and_then(|h| normalize_frobenius(&(nd.inverse * h * nc.transform)))
+                        .map(|model| Hypothesis {
+                            model,
+                            sample,
+                            index,
+                        })
+                        .into_iter()
+                        .collect()
+                }
+            }
+        };
+        // A selection block is too little work to fork for; a GPU batch is not.
+        let per_sample: Vec<Vec<Hypothesis>> = if count >= PARALLEL_SAMPLES {
+            (start..start + count)
+                .into_par_iter()
+                .map(one_sample)
+                .collect()
+        } else {
+            (start..start + count).map(one_sample).collect()
+        };
         per_sample.into_iter().flatten().collect()
+    }
+
+    /// The hypotheses of samples `start..end` (one selection block) with their scores. A
+    /// scorer that prefers large batches scores up to `batch_size` samples ahead, exactly, and
+    /// the block is taken from that; otherwise the block is scored alone, bounded by `bound`
+    /// (the best raw cost so far: only a hypothesis below it can matter).
+    fn block(
+        &mut self,
+        start: usize,
+        end: usize,
+        limit: usize,
+        bound: u64,
+        ahead: &mut VecDeque<(Hypothesis, HypothesisScore)>,
+    ) -> Result<Vec<(Hypothesis, HypothesisScore)>> {
+        if !self.scorer.prefers_large_batches() {
+            let t = Instant::now();
+            let hyps = self.hypotheses(start, end - start);
+            self.timings.sampling_ms += ms(t);
+            let models: Vec<Matrix3<f64>> = hyps.iter().map(|h| h.model).collect();
+            let scores = self.score_bounded(self.kind, &models, self.config.threshold_px, bound)?;
+            return Ok(hyps.into_iter().zip(scores).collect());
+        }
+        if self.ahead_end < end {
+            // Whole blocks, up to the batch size, not past the block in which the stopping
+            // rule (as known now) ends the search.
+            let block = self.config.block_size;
+            let blocks = self.config.batch_size.div_ceil(block).max(1);
+            let needed_blocks = (limit.max(end) - start).div_ceil(block);
+            let stop = (start + blocks.min(needed_blocks) * block).min(self.config.max_iterations);
+            let t = Instant::now();
+            let hyps = self.hypotheses(start, stop - start);
+            self.timings.sampling_ms += ms(t);
+            let models: Vec<Matrix3<f64>> = hyps.iter().map(|h| h.model).collect();
+            let scores = self.score(self.kind, &models, self.config.threshold_px)?;
+            ahead.clear();
+            ahead.extend(hyps.into_iter().zip(scores));
+            self.ahead_end = stop;
+        }
+        let mut out = Vec::new();
+        while ahead.front().is_some_and(|(h, _)| h.index < end) {
+            if let Some(item) = ahead.pop_front() {
+                if item.0.index >= start {
+                    out.push(item);
+                }
+            }
+        }
+        Ok(out)
     }
 
     /// DEGENSAC: if the sample is dominated by a plane, plane-and-parallax candidates.
@@ -286,8 +344,9 @@ impl Fit<'_> {
     }
 
     /// LO-RANSAC's inner RANSAC: non-minimal samples of the inliers of `start`, each solved by
-    /// least squares and polished by a short IRLS; the best of those (and of `start`'s own
-    /// IRLS) is polished by the full schedule. Escapes basins a single IRLS run stays in.
+    /// least squares and scored; the best of those and `start` is polished by the IRLS rounds
+    /// of `lo_schedule`. The samples escape basins a single IRLS run stays in; scoring them
+    /// costs far less than reweighting each.
     fn inner_local_optimisation(&mut self, start: &Candidate, run: u64) -> Result<Candidate> {
         let cfg = self.config;
         let t = Instant::now();
@@ -300,48 +359,29 @@ impl Fit<'_> {
         );
         let idx: Vec<usize> = (0..mask.len()).filter(|&i| mask[i]).collect();
         let size = (self.kind.sample_size() * 2).min(idx.len() / 2);
-        let short: Vec<f64> = cfg.lo_schedule.iter().copied().take(2).collect();
-        let mut starts = vec![irls(
-            self.kind,
-            &start.model,
-            self.current,
-            self.desired,
-            cfg.threshold_px,
-            &short,
-        )
-        .last()
-        .copied()
-        .unwrap_or(start.model)];
+        let mut models = Vec::with_capacity(cfg.lo_samples);
         if size >= self.kind.min_correspondences() {
             let mut rng = CounterRng::new(cfg.seed, STREAM_INNER_LO + run);
             let mut pick = vec![0usize; size];
+            let (mut c, mut d) = (Vec::with_capacity(size), Vec::with_capacity(size));
             for _ in 0..cfg.lo_samples {
                 rng.distinct(idx.len(), &mut pick);
-                let c: Vec<[f64; 2]> = pick.iter().map(|&k| self.current[idx[k]]).collect();
-                let d: Vec<[f64; 2]> = pick.iter().map(|&k| self.desired[idx[k]]).collect();
+                c.clear();
+                d.clear();
+                c.extend(pick.iter().map(|&k| self.current[idx[k]]));
+                d.extend(pick.iter().map(|&k| self.desired[idx[k]]));
                 let solved = match self.kind {
                     ModelKind::Fundamental => eight_point(&c, &d),
                     ModelKind::Homography => dlt(&c, &d, None),
                 };
                 if let Ok(m) = solved {
-                    if let Some(&m) = irls(
-                        self.kind,
-                        &m,
-                        self.current,
-                        self.desired,
-                        cfg.threshold_px,
-                        &short,
-                    )
-                    .last()
-                    {
-                        starts.push(m);
-                    }
+                    models.push(m);
                 }
             }
         }
         self.timings.refinement_ms += ms(t);
         let mut best = *start;
-        if let Some(c) = self.best_of(&starts)? {
+        if let Some(c) = self.best_of(&models)? {
             if c.score.cost < best.score.cost {
                 best = c;
             }
@@ -513,6 +553,7 @@ pub fn estimate(
         config,
         scorer,
         timings: Timings::default(),
+        ahead_end: 0,
     };
     fit.timings.prepare_ms = ms(t);
     let n = current.len();
@@ -522,20 +563,16 @@ pub fn estimate(
     let mut lo_runs = 0u64;
     let mut needed = usize::MAX;
     let mut drawn = 0usize;
+    let mut ahead = VecDeque::new();
     while drawn < needed.min(config.max_iterations) {
-        let count = config.batch_size.min(config.max_iterations - drawn);
-        let t = Instant::now();
-        let hyps = fit.hypotheses(drawn, count);
-        fit.timings.sampling_ms += ms(t);
-        drawn += count;
-        if hyps.is_empty() {
-            continue;
-        }
-        let models: Vec<Matrix3<f64>> = hyps.iter().map(|h| h.model).collect();
+        let end = (drawn + config.block_size).min(config.max_iterations);
         // Only a hypothesis below the best raw cost matters: the bound lets the scorer stop
         // early on the others without changing which one is selected.
         let bound = best_raw.unwrap_or(u64::MAX);
-        let scores = fit.score_bounded(kind, &models, config.threshold_px, bound)?;
+        let limit = needed.min(config.max_iterations);
+        let scored = fit.block(drawn, end, limit, bound, &mut ahead)?;
+        drawn = end;
+        let scores: Vec<HypothesisScore> = scored.iter().map(|(_, s)| *s).collect();
         let Some(b) = best_index(&scores) else {
             continue;
         };
@@ -545,13 +582,14 @@ pub fn estimate(
             continue;
         }
         best_raw = Some(scores[b].cost);
+        let hyp = &scored[b].0;
         let mut cand = Candidate {
-            model: models[b],
+            model: hyp.model,
             score: scores[b],
         };
         if kind == ModelKind::Fundamental && config.degensac {
             let t = Instant::now();
-            let found = fit.degensac(&hyps[b].model, &hyps[b].sample, hyps[b].index)?;
+            let found = fit.degensac(&hyp.model, &hyp.sample, hyp.index)?;
             fit.timings.degeneracy_ms += ms(t);
             if let Some(d) = found {
                 if d.score.cost < cand.score.cost {

@@ -115,6 +115,14 @@ pub trait HypothesisScorer {
     ) -> Result<Vec<HypothesisScore>>;
     fn name(&self) -> &'static str;
 
+    /// Whether the driver should hand over many samples' hypotheses per call
+    /// (`RansacConfig::batch_size`, scored exactly) instead of one selection block at a time
+    /// (scored with [`score_bounded`](Self::score_bounded)). True for a GPU, where a call has a
+    /// fixed cost and parallel width is free; the selection is the same either way.
+    fn prefers_large_batches(&self) -> bool {
+        false
+    }
+
     /// Like [`score`](Self::score), for selecting the best of `models`: a model whose cost is
     /// at least `bound`, or strictly above the cost of another model of the same call, may be
     /// reported with any cost that is still ≥ `bound`, respectively strictly above that other

@@ -17,14 +17,22 @@ pub struct RansacConfig {
     pub confidence: f64,
     /// Hard cap on minimal samples drawn.
     pub max_iterations: usize,
-    /// Samples generated and scored together (1 to 4096).
+    /// Samples per selection block (1 to 4096): the block's lowest-cost hypothesis (ties: lowest
+    /// index) is compared with the best so far and, when better, tested for a dominant plane
+    /// and locally optimised; the stopping rule is checked at block ends. The result depends
+    /// on it.
+    pub block_size: usize,
+    /// Samples a scorer that works best on large batches (the GPU) scores in one call, a
+    /// multiple of `block_size` is used (1 to 4096). A pure speed setting: the result does not
+    /// depend on it.
     pub batch_size: usize,
     pub seed: u64,
     /// Tukey-kernel widths (multiples of `threshold_px`), one IRLS round each, of every local
     /// optimisation; empty disables it.
     pub lo_schedule: Vec<f64>,
     /// Non-minimal samples (of twice the minimal size, from the inliers) of each local
-    /// optimisation's inner RANSAC.
+    /// optimisation's inner RANSAC, each solved by least squares and scored; the best is the
+    /// start of the IRLS rounds.
     pub lo_samples: usize,
     /// The same for the final refit on all inliers.
     pub final_schedule: Vec<f64>,
@@ -56,9 +64,10 @@ impl Default for RansacConfig {
             threshold_px: 1.0,
             confidence: 0.999,
             max_iterations: 10_000,
+            block_size: 32,
             batch_size: 256,
             seed: 0,
-            lo_schedule: vec![2.0; 8],
+            lo_schedule: vec![2.0; 4],
             final_schedule: vec![2.0; 20],
             lo_samples: 10,
             degensac: true,
@@ -99,6 +108,12 @@ impl RansacConfig {
         }
         if self.max_iterations == 0 {
             return bad("max_iterations must be at least 1".into());
+        }
+        if !(1..=4096).contains(&self.block_size) {
+            return bad(format!(
+                "block_size must be in 1..=4096, got {}",
+                self.block_size
+            ));
         }
         if !(1..=4096).contains(&self.batch_size) {
             return bad(format!(

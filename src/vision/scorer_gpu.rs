@@ -159,4 +159,8 @@ impl HypothesisScorer for GpuScorer {
     fn name(&self) -> &'static str {
         "gpu"
     }
+
+    fn prefers_large_batches(&self) -> bool {
+        true
+    }
 }
