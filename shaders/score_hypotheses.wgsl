@@ -4,6 +4,8 @@
 //
 // Semantics are those of `geometry::scorer` (its module docs): centred f32 correspondences,
 // models normalised and rounded to f32 on the host, quantised MSAC cost 0..=256 per point.
+// With `blocks` > 0 it also counts the inliers of each block of 64 correspondences (the blocks
+// of the early-rejection test, which the host applies) into `counts[h * blocks + b]`.
 
 struct Params {
     count: u32,        // correspondences
@@ -11,7 +13,7 @@ struct Params {
     kind: u32,         // 0 = fundamental, 1 = homography
     t2: f32,           // threshold², px²
     zero: u32,         // always 0; see `exact`
-    _pad0: u32,
+    blocks: u32,       // blocks to count inliers in (0: none)
     _pad1: u32,
     _pad2: u32,
 }
@@ -20,6 +22,9 @@ struct Params {
 @group(0) @binding(1) var<storage, read> models: array<f32>;
 @group(0) @binding(2) var<storage, read_write> scores: array<vec2<u32>>;
 @group(0) @binding(3) var<uniform> params: Params;
+@group(0) @binding(4) var<storage, read_write> counts: array<atomic<u32>>;
+
+const BLOCK: u32 = 64u;
 
 const OUTLIER_COST: u32 = 256u;
 const WG: u32 = 256u;
@@ -93,6 +98,10 @@ fn main(
         if (valid && e2 <= tg) {
             cost += quantised_inlier_cost(e2, tg);
             inliers += 1u;
+            let b = j / BLOCK;
+            if (b < params.blocks && h < params.num_models) {
+                atomicAdd(&counts[h * params.blocks + b], 1u);
+            }
         } else {
             cost += OUTLIER_COST;
         }

@@ -178,7 +178,8 @@ fn same_input_and_seed_give_bit_identical_output_20_times() {
     assert!((other.num_inliers as i64 - first.num_inliers as i64).abs() < 20);
 }
 
-/// A scorer with only the required methods (like the GPU one): full scores, no early stop.
+/// A scorer that scores everything and applies the early-rejection test afterwards from the
+/// per-block inlier counts (like the GPU one): no early stop of any kind.
 struct FullScorer(episervo::geometry::CpuScorer);
 
 impl episervo::geometry::HypothesisScorer for FullScorer {
@@ -195,6 +196,22 @@ impl episervo::geometry::HypothesisScorer for FullScorer {
         threshold_px: f64,
     ) -> episervo::Result<Vec<episervo::geometry::HypothesisScore>> {
         self.0.score(kind, models, threshold_px)
+    }
+    fn score_selecting(
+        &mut self,
+        kind: episervo::geometry::ModelKind,
+        models: &[[f32; 9]],
+        threshold_px: f64,
+        _bound: u64,
+        rejection: &episervo::geometry::scorer::EarlyRejection,
+    ) -> episervo::Result<Vec<episervo::geometry::HypothesisScore>> {
+        let (scores, counts) = self.0.score_with_block_counts(kind, models, threshold_px)?;
+        let blocks = counts.len() / models.len().max(1);
+        Ok(scores
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| rejection.apply(s, &counts[i * blocks..(i + 1) * blocks]))
+            .collect())
     }
     fn name(&self) -> &'static str {
         "full"

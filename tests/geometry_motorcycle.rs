@@ -67,4 +67,19 @@ fn gpu_and_cpu_scorers_give_the_same_fit_on_real_matches() {
     assert_eq!(cpu.inliers, gpu.inliers);
     assert_eq!(cpu.iterations, gpu.iterations);
     assert_eq!(gpu.scorer, "gpu");
+    // The GPU's batch size (samples scored ahead) is a speed setting only.
+    for batch in [32, 100, 4096] {
+        let mut config = config.clone();
+        config.batch_size = batch;
+        let again = estimate(
+            ModelKind::Fundamental,
+            &current,
+            &desired,
+            &config,
+            &mut scorer,
+        )
+        .unwrap();
+        assert_eq!(again.matrix, cpu.matrix, "batch {batch}");
+        assert_eq!(again.iterations, cpu.iterations, "batch {batch}");
+    }
 }

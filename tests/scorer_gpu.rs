@@ -9,7 +9,8 @@ use episervo::geometry::fundamental::eight_point;
 use episervo::geometry::homography::four_point;
 use episervo::geometry::rng::CounterRng;
 use episervo::geometry::scorer::{
-    CpuScorer, HypothesisScore, HypothesisScorer, ModelKind, PreparedCorrespondences,
+    CpuScorer, EarlyRejection, HypothesisScore, HypothesisScorer, ModelKind,
+    PreparedCorrespondences, REJECTED, REJECTION_BLOCK,
 };
 use episervo::geometry::synthetic::{named_motions, SceneSpec};
 use episervo::vision::scorer_gpu::GpuScorer;
@@ -87,6 +88,28 @@ fn gpu_scores_equal_cpu_scores() {
                     models.len()
                 );
                 assert_eq!(best(&got), best(&expected));
+                // The per-block inlier counts of the early-rejection test, and the test's
+                // decisions, agree too.
+                let (_, cpu_counts) = cpu.score_with_block_counts(kind, &models, 1.0).unwrap();
+                let (gpu_scores, gpu_counts) =
+                    gpu.score_with_block_counts(kind, &models, 1.0).unwrap();
+                assert_eq!(gpu_scores, expected);
+                assert_eq!(gpu_counts.len(), models.len() * (n / REJECTION_BLOCK));
+                assert_eq!(gpu_counts, cpu_counts, "{name}, {n} points, {kind:?}");
+                let test = EarlyRejection::sprt(1.0 - outliers, 0.05, 30.0, n);
+                let cpu_sel = cpu
+                    .score_selecting(kind, &models, 1.0, u64::MAX, &test)
+                    .unwrap();
+                let gpu_sel = gpu
+                    .score_selecting(kind, &models, 1.0, u64::MAX, &test)
+                    .unwrap();
+                assert_eq!(best(&cpu_sel), best(&gpu_sel));
+                for (c, g) in cpu_sel.iter().zip(&gpu_sel) {
+                    assert_eq!(c.cost == REJECTED, g.cost == REJECTED);
+                    if g.cost == REJECTED {
+                        assert_eq!(c, g);
+                    }
+                }
                 if kind == ModelKind::Fundamental {
                     let truth = expected.last().unwrap();
                     assert!(
@@ -110,7 +133,8 @@ fn empty_inputs_are_well_defined() {
         scores,
         vec![HypothesisScore {
             cost: 0,
-            inliers: 0
+            inliers: 0,
+            checked: 0
         }]
     );
     assert!(gpu
@@ -121,4 +145,43 @@ fn empty_inputs_are_well_defined() {
         .score(ModelKind::Fundamental, &[[1.0; 9]], f64::NAN)
         .is_err());
     assert!(gpu.score(ModelKind::Fundamental, &[[1.0; 9]], 0.0).is_err());
+}
+
+/// Whole fits where the early-rejection test is busy (50 % outliers, many blocks): the GPU,
+/// scoring hundreds of samples ahead and applying the test afterwards, selects exactly what
+/// the CPU selects while stopping hypotheses early.
+#[test]
+fn gpu_and_cpu_fits_agree_with_early_rejection() {
+    use episervo::geometry::{estimate, RansacConfig};
+    let Some(ctx) = common::gpu() else { return };
+    let mut gpu = GpuScorer::new(Arc::new(ctx)).unwrap();
+    for (k, (name, motion)) in named_motions().into_iter().take(2).enumerate() {
+        let pair = SceneSpec::new(motion, 1000, 0.5, 30 + k as u64).generate();
+        let mut config = RansacConfig::default();
+        config.seed = k as u64;
+        let cpu = estimate(
+            ModelKind::Fundamental,
+            &pair.current,
+            &pair.desired,
+            &config,
+            &mut CpuScorer::new(),
+        )
+        .unwrap();
+        assert!(cpu.iterations > 256, "{name}: {} samples", cpu.iterations);
+        for batch in [256, 1000] {
+            config.batch_size = batch;
+            let got = estimate(
+                ModelKind::Fundamental,
+                &pair.current,
+                &pair.desired,
+                &config,
+                &mut gpu,
+            )
+            .unwrap();
+            assert_eq!(got.matrix, cpu.matrix, "{name}, batch {batch}");
+            assert_eq!(got.inliers, cpu.inliers);
+            assert_eq!(got.iterations, cpu.iterations);
+            assert_eq!(got.cost, cpu.cost);
+        }
+    }
 }

@@ -28,7 +28,8 @@ use super::normalize::Normalization;
 use super::refine::{inlier_mask, irls};
 use super::rng::CounterRng;
 use super::scorer::{
-    CpuScorer, HypothesisScore, HypothesisScorer, ModelKind, PreparedCorrespondences,
+    CpuScorer, EarlyRejection, HypothesisScore, HypothesisScorer, ModelKind,
+    PreparedCorrespondences, REJECTED, REJECTION_BLOCK,
 };
 pub use super::two_view::{Degeneracy, RansacConfig, Timings, TwoView};
 use super::validate::check_correspondences;
@@ -73,7 +74,18 @@ pub fn needed_iterations(inlier_ratio: f64, sample_size: usize, confidence: f64)
     if inlier_ratio >= 1.0 {
         return 1;
     }
-    let p = inlier_ratio.powi(sample_size as i32);
+    needed_iterations_with(inlier_ratio.powi(sample_size as i32), confidence)
+}
+
+/// Samples drawn until one that succeeds with probability `p` has come with probability
+/// `confidence`.
+fn needed_iterations_with(p: f64, confidence: f64) -> usize {
+    if !(p > 0.0) {
+        return usize::MAX;
+    }
+    if p >= 1.0 {
+        return 1;
+    }
     let denom = (-p).ln_1p();
     if !(denom < 0.0) {
         return usize::MAX;
@@ -83,6 +95,89 @@ pub fn needed_iterations(inlier_ratio: f64, sample_size: usize, confidence: f64)
         (n as usize).max(1)
     } else {
         usize::MAX
+    }
+}
+
+/// The adaptive state of the early-rejection test (Wald's SPRT; Chum & Matas, "Optimal
+/// randomized RANSAC", 2008): ε from the best model so far, δ (the inlier ratio of a bad model)
+/// from the rejected hypotheses, the threshold A from their optimality condition. All of it is
+/// a function of integer counts and the selected models, so every scorer sees the same tests.
+struct Sprt {
+    /// Inlier ratio of the best model so far; no test before there is one.
+    epsilon: Option<f64>,
+    /// Inliers and correspondences seen by rejected hypotheses.
+    rejected_inliers: u64,
+    rejected_checked: u64,
+    /// Hypotheses per minimal sample (t_M is per sample, verification per hypothesis).
+    models_per_sample: f64,
+}
+
+/// Prior δ and its weight in correspondences.
+const SPRT_DELTA_PRIOR: f64 = 0.05;
+const SPRT_PRIOR_POINTS: f64 = 640.0;
+/// The time of one minimal solve in units of one correspondence's verification (~1 µs vs ~3 ns
+/// on a 2020s x86 core; the optimum is flat, so a round figure does).
+const SPRT_MODEL_COST: f64 = 300.0;
+
+impl Sprt {
+    fn new(kind: ModelKind) -> Self {
+        Self {
+            epsilon: None,
+            rejected_inliers: 0,
+            rejected_checked: 0,
+            models_per_sample: match kind {
+                ModelKind::Fundamental => 2.38,
+                ModelKind::Homography => 1.0,
+            },
+        }
+    }
+
+    fn delta(&self) -> f64 {
+        (SPRT_DELTA_PRIOR * SPRT_PRIOR_POINTS + self.rejected_inliers as f64)
+            / (SPRT_PRIOR_POINTS + self.rejected_checked as f64)
+    }
+
+    /// The decision threshold A: A = t_M·C/m_S + 1 + ln A, by fixed-point iteration.
+    fn threshold(&self, epsilon: f64, delta: f64) -> f64 {
+        let c =
+            (1.0 - delta) * ((1.0 - delta) / (1.0 - epsilon)).ln() + delta * (delta / epsilon).ln();
+        let a0 = SPRT_MODEL_COST * c / self.models_per_sample + 1.0;
+        let mut a = a0;
+        for _ in 0..10 {
+            a = a0 + a.max(1.0).ln();
+        }
+        a
+    }
+
+    fn params(&self) -> Option<(f64, f64, f64)> {
+        let epsilon = self.epsilon?;
+        let delta = self.delta();
+        if !(epsilon > 1.5 * delta && epsilon < 1.0) {
+            return None;
+        }
+        Some((epsilon, delta, self.threshold(epsilon, delta)))
+    }
+
+    fn test(&self, points: usize) -> EarlyRejection {
+        match self.params() {
+            Some((epsilon, delta, a)) => EarlyRejection::sprt(epsilon, delta, a, points),
+            None => EarlyRejection::none(),
+        }
+    }
+
+    /// Probability that a hypothesis from an all-inlier sample passes the test.
+    fn good_survival(&self, points: usize) -> f64 {
+        match self.params() {
+            Some((_, _, a)) if points >= REJECTION_BLOCK => 1.0 - 1.0 / a,
+            _ => 1.0,
+        }
+    }
+
+    fn record_rejections(&mut self, scores: &[HypothesisScore]) {
+        for s in scores.iter().filter(|s| s.cost == REJECTED) {
+            self.rejected_inliers += s.inliers as u64;
+            self.rejected_checked += s.checked as u64;
+        }
     }
 }
 
@@ -97,6 +192,13 @@ struct Hypothesis {
     model: Matrix3<f64>,
     sample: [usize; 7],
     index: usize,
+}
+
+/// A hypothesis scored ahead of its block, with its per-block inlier counts.
+struct ScoredAhead {
+    hyp: Hypothesis,
+    score: HypothesisScore,
+    counts: Vec<u32>,
 }
 
 /// Stream ids of the counter RNG, so that the RANSAC stages never share draws.
@@ -127,40 +229,71 @@ struct Fit<'a> {
 }
 
 impl Fit<'_> {
+    fn centred(&self, kind: ModelKind, models: &[Matrix3<f64>]) -> Vec<[f32; 9]> {
+        models
+            .iter()
+            .map(|m| self.prepared.centred_model(kind, m))
+            .collect()
+    }
+
+    fn check_count(&self, got: usize, want: usize) -> Result<()> {
+        if got == want {
+            return Ok(());
+        }
+        Err(Error::Gpu(format!(
+            "scorer {} returned {got} scores for {want} models",
+            self.scorer.name()
+        )))
+    }
+
+    /// Exact scores.
     fn score(
         &mut self,
         kind: ModelKind,
         models: &[Matrix3<f64>],
         threshold: f64,
     ) -> Result<Vec<HypothesisScore>> {
-        self.score_bounded(kind, models, threshold, u64::MAX)
-    }
-
-    fn score_bounded(
-        &mut self,
-        kind: ModelKind,
-        models: &[Matrix3<f64>],
-        threshold: f64,
-        bound: u64,
-    ) -> Result<Vec<HypothesisScore>> {
         let t = Instant::now();
-        let centred: Vec<[f32; 9]> = models
-            .iter()
-            .map(|m| self.prepared.centred_model(kind, m))
-            .collect();
-        let scores = self
-            .scorer
-            .score_bounded(kind, &centred, threshold, bound)?;
-        if scores.len() != models.len() {
-            return Err(Error::Gpu(format!(
-                "scorer {} returned {} scores for {} models",
-                self.scorer.name(),
-                scores.len(),
-                models.len()
-            )));
-        }
+        let centred = self.centred(kind, models);
+        let scores = self.scorer.score(kind, &centred, threshold)?;
+        self.check_count(scores.len(), models.len())?;
         self.timings.scoring_ms += ms(t);
         Ok(scores)
+    }
+
+    /// Scores for selecting a block's best (`HypothesisScorer::score_selecting`).
+    fn score_selecting(
+        &mut self,
+        models: &[Matrix3<f64>],
+        bound: u64,
+        rejection: &EarlyRejection,
+    ) -> Result<Vec<HypothesisScore>> {
+        let t = Instant::now();
+        let centred = self.centred(self.kind, models);
+        let scores = self.scorer.score_selecting(
+            self.kind,
+            &centred,
+            self.config.threshold_px,
+            bound,
+            rejection,
+        )?;
+        self.check_count(scores.len(), models.len())?;
+        self.timings.scoring_ms += ms(t);
+        Ok(scores)
+    }
+
+    /// Exact scores with per-block inlier counts, for scoring ahead.
+    fn score_ahead(&mut self, models: &[Matrix3<f64>]) -> Result<(Vec<HypothesisScore>, Vec<u32>)> {
+        let t = Instant::now();
+        let centred = self.centred(self.kind, models);
+        let (scores, counts) =
+            self.scorer
+                .score_with_block_counts(self.kind, &centred, self.config.threshold_px)?;
+        self.check_count(scores.len(), models.len())?;
+        let blocks = self.current.len() / REJECTION_BLOCK;
+        self.check_count(counts.len(), models.len() * blocks)?;
+        self.timings.scoring_ms += ms(t);
+        Ok((scores, counts))
     }
 
     /// The lowest-cost candidate among `models` (ties: lowest index).
@@ -218,20 +351,22 @@ impl Fit<'_> {
             }
         };
         // A selection block is too little work to fork for; a GPU batch is not.
-        let per_sample: Vec<Vec<Hypothesis>> = if count >= PARALLEL_SAMPLES {
-            (start..start + count)
-                .into_par_iter()
-                .map(one_sample)
-                .collect()
-        } else {
-            (start..start + count).map(one_sample).collect()
-        };
+        let per_sample: Vec<Vec<Hypothesis>> =
+            if count >= PARALLEL_SAMPLES && rayon::current_num_threads() > 1 {
+                (start..start + count)
+                    .into_par_iter()
+                    .map(one_sample)
+                    .collect()
+            } else {
+                (start..start + count).map(one_sample).collect()
+            };
         per_sample.into_iter().flatten().collect()
     }
 
-    /// The hypotheses of samples `start..end` (one selection block) with their scores. A
-    /// scorer that prefers large batches scores up to `batch_size` samples ahead, exactly, and
-    /// the block is taken from that; otherwise the block is scored alone, bounded by `bound`
+    /// The hypotheses of samples `start..end` (one selection block) with their scores under
+    /// the early-rejection test `rejection`. A scorer that prefers large batches scores up to
+    /// `batch_size` samples ahead, exactly and with per-block inlier counts, and the test is
+    /// applied when their block comes; otherwise the block is scored alone, bounded by `bound`
     /// (the best raw cost so far: only a hypothesis below it can matter).
     fn block(
         &mut self,
@@ -239,14 +374,15 @@ impl Fit<'_> {
         end: usize,
         limit: usize,
         bound: u64,
-        ahead: &mut VecDeque<(Hypothesis, HypothesisScore)>,
+        rejection: &EarlyRejection,
+        ahead: &mut VecDeque<ScoredAhead>,
     ) -> Result<Vec<(Hypothesis, HypothesisScore)>> {
         if !self.scorer.prefers_large_batches() {
             let t = Instant::now();
             let hyps = self.hypotheses(start, end - start);
             self.timings.sampling_ms += ms(t);
             let models: Vec<Matrix3<f64>> = hyps.iter().map(|h| h.model).collect();
-            let scores = self.score_bounded(self.kind, &models, self.config.threshold_px, bound)?;
+            let scores = self.score_selecting(&models, bound, rejection)?;
             return Ok(hyps.into_iter().zip(scores).collect());
         }
         if self.ahead_end < end {
@@ -260,16 +396,23 @@ impl Fit<'_> {
             let hyps = self.hypotheses(start, stop - start);
             self.timings.sampling_ms += ms(t);
             let models: Vec<Matrix3<f64>> = hyps.iter().map(|h| h.model).collect();
-            let scores = self.score(self.kind, &models, self.config.threshold_px)?;
+            let (scores, counts) = self.score_ahead(&models)?;
+            let per = self.current.len() / REJECTION_BLOCK;
             ahead.clear();
-            ahead.extend(hyps.into_iter().zip(scores));
+            for (i, (hyp, score)) in hyps.into_iter().zip(scores).enumerate() {
+                ahead.push_back(ScoredAhead {
+                    hyp,
+                    score,
+                    counts: counts[i * per..(i + 1) * per].to_vec(),
+                });
+            }
             self.ahead_end = stop;
         }
         let mut out = Vec::new();
-        while ahead.front().is_some_and(|(h, _)| h.index < end) {
-            if let Some(item) = ahead.pop_front() {
-                if item.0.index >= start {
-                    out.push(item);
+        while ahead.front().is_some_and(|a| a.hyp.index < end) {
+            if let Some(a) = ahead.pop_front() {
+                if a.hyp.index >= start {
+                    out.push((a.hyp, rejection.apply(a.score, &a.counts)));
                 }
             }
         }
@@ -564,18 +707,24 @@ pub fn estimate(
     let mut needed = usize::MAX;
     let mut drawn = 0usize;
     let mut ahead = VecDeque::new();
+    let mut sprt = Sprt::new(kind);
     while drawn < needed.min(config.max_iterations) {
         let end = (drawn + config.block_size).min(config.max_iterations);
         // Only a hypothesis below the best raw cost matters: the bound lets the scorer stop
         // early on the others without changing which one is selected.
         let bound = best_raw.unwrap_or(u64::MAX);
         let limit = needed.min(config.max_iterations);
-        let scored = fit.block(drawn, end, limit, bound, &mut ahead)?;
+        let rejection = sprt.test(n);
+        let scored = fit.block(drawn, end, limit, bound, &rejection, &mut ahead)?;
         drawn = end;
         let scores: Vec<HypothesisScore> = scored.iter().map(|(_, s)| *s).collect();
+        sprt.record_rejections(&scores);
         let Some(b) = best_index(&scores) else {
             continue;
         };
+        if scores[b].cost == REJECTED {
+            continue;
+        }
         // Local optimisation runs whenever the raw hypotheses improve (LO-RANSAC): comparing
         // against the optimised best instead would stop it once the first basin is polished.
         if best_raw.is_some_and(|c| scores[b].cost >= c) {
@@ -606,7 +755,12 @@ pub fn estimate(
         }
         best = Some(cand);
         let ratio = fit.inlier_count(&cand.model) as f64 / n as f64;
-        needed = needed_iterations(ratio, s, config.confidence);
+        if config.early_rejection {
+            sprt.epsilon = Some(ratio);
+        }
+        // A good sample survives the test with probability about 1 − 1/A (Chum & Matas).
+        let survival = sprt.good_survival(n);
+        needed = needed_iterations_with(ratio.powi(s as i32) * survival, config.confidence);
     }
     let Some(mut best) = best else {
         return fit.no_hypothesis();

@@ -49,12 +49,22 @@
 //! M < 2²⁴ correspondences), `inliers` = the count of inliers. Lower cost is better; the
 //! driver breaks ties by the lowest hypothesis index. Hypotheses are independent, so threads or
 //! dispatch shapes cannot change a score.
+//!
+//! **Early rejection** ([`EarlyRejection`], Wald's SPRT as in Chum & Matas 2008, in integer
+//! form). The correspondences are split into blocks of [`REJECTION_BLOCK`] in prepared order
+//! (which [`PreparedCorrespondences::new`] shuffles with a fixed seed, so input order cannot
+//! line up outliers); after full block k a hypothesis with fewer inliers among the points so far
+//! than `min_inliers[k]` is rejected: cost [`REJECTED`], `inliers` the count so far, `checked`
+//! the points so far. Decisions depend only on integer inlier counts, so every scorer takes the
+//! same ones; a scorer may evaluate more points than a rejected hypothesis needed (the GPU does
+//! all and reports per-block counts, [`HypothesisScorer::score_with_block_counts`]).
 
 use std::sync::atomic::{AtomicU64, Ordering};
 
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
+use super::rng::CounterRng;
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -96,6 +106,69 @@ impl ModelKind {
 pub struct HypothesisScore {
     pub cost: u64,
     pub inliers: u32,
+    /// Correspondences the figures cover: all of them, or as far as an early stop went.
+    pub checked: u32,
+}
+
+/// Cost of a hypothesis the early-rejection test rejected.
+pub const REJECTED: u64 = u64::MAX;
+
+/// Correspondences per block of the early-rejection test.
+pub const REJECTION_BLOCK: usize = 64;
+
+/// The early-rejection test of the module docs: entry k is the fewest inliers among the first
+/// `(k + 1) · REJECTION_BLOCK` prepared correspondences that keep a hypothesis. Empty: no test.
+#[derive(Debug, Clone, PartialEq, Eq, Default)]
+pub struct EarlyRejection {
+    pub min_inliers: Vec<u32>,
+}
+
+impl EarlyRejection {
+    /// No test: every hypothesis is scored in full.
+    pub fn none() -> Self {
+        Self::default()
+    }
+
+    /// Wald's SPRT between "good model" (a point is an inlier with probability `epsilon`) and
+    /// "bad model" (probability `delta`), rejecting once the likelihood ratio exceeds `a`:
+    /// with i inliers among j points, reject iff i·ln(δ/ε) + (j − i)·ln((1 − δ)/(1 − ε)) > ln a.
+    /// Empty (no test) unless 0 < δ < ε < 1 and a > 1.
+    pub fn sprt(epsilon: f64, delta: f64, a: f64, points: usize) -> Self {
+        if !(delta > 0.0 && delta < epsilon && epsilon < 1.0 && a > 1.0) {
+            return Self::none();
+        }
+        let lo = (delta / epsilon).ln();
+        let hi = ((1.0 - delta) / (1.0 - epsilon)).ln();
+        let min_inliers = (1..=points / REJECTION_BLOCK)
+            .map(|k| {
+                let j = (k * REJECTION_BLOCK) as f64;
+                let x = (j * hi - a.ln()) / (hi - lo);
+                x.ceil().clamp(0.0, j) as u32
+            })
+            .collect();
+        Self { min_inliers }
+    }
+
+    pub fn is_none(&self) -> bool {
+        self.min_inliers.iter().all(|&m| m == 0)
+    }
+
+    /// The test applied to a full score and its per-block inlier counts (`counts[k]`: inliers
+    /// in block k): what a scorer that stops at the rejection reports.
+    pub fn apply(&self, score: HypothesisScore, counts: &[u32]) -> HypothesisScore {
+        let mut so_far = 0u32;
+        for (k, (&c, &need)) in counts.iter().zip(&self.min_inliers).enumerate() {
+            so_far += c;
+            if so_far < need {
+                return HypothesisScore {
+                    cost: REJECTED,
+                    inliers: so_far,
+                    checked: ((k + 1) * REJECTION_BLOCK) as u32,
+                };
+            }
+        }
+        score
+    }
 }
 
 /// The outlier cost Q of the quantised MSAC score.
@@ -117,29 +190,49 @@ pub trait HypothesisScorer {
 
     /// Whether the driver should hand over many samples' hypotheses per call
     /// (`RansacConfig::batch_size`, scored exactly) instead of one selection block at a time
-    /// (scored with [`score_bounded`](Self::score_bounded)). True for a GPU, where a call has a
+    /// (scored with [`score_selecting`](Self::score_selecting)). True for a GPU, where a call has a
     /// fixed cost and parallel width is free; the selection is the same either way.
     fn prefers_large_batches(&self) -> bool {
         false
     }
 
-    /// Like [`score`](Self::score), for selecting the best of `models`: a model whose cost is
-    /// at least `bound`, or strictly above the cost of another model of the same call, may be
-    /// reported with any cost that is still ≥ `bound`, respectively strictly above that other
-    /// model's cost (and any inlier count). The lowest cost, with ties to the lowest index, is
-    /// then the same model as with `score`, reported exactly when it is below `bound`. Lets
-    /// the CPU stop summing hopeless hypotheses early; the default scores fully.
-    fn score_bounded(
+    /// Like [`score`](Self::score), for selecting the best of `models`. A model the
+    /// `rejection` test rejects is reported as the module docs say. Otherwise a model whose
+    /// cost is at least `bound`, or strictly above the cost of another model of the same call,
+    /// may be reported with any cost that is still ≥ `bound`, respectively strictly above that
+    /// other model's cost (and any inlier count), but only once the rejection test has no
+    /// entries left for it. The lowest cost, with ties to the lowest index, is then the same
+    /// model as with `score` and the test, reported exactly when it is below `bound`. Lets the
+    /// CPU stop summing hopeless hypotheses early.
+    fn score_selecting(
         &mut self,
         kind: ModelKind,
         models: &[[f32; 9]],
         threshold_px: f64,
         bound: u64,
-    ) -> Result<Vec<HypothesisScore>> {
-        let _ = bound;
-        self.score(kind, models, threshold_px)
+        rejection: &EarlyRejection,
+    ) -> Result<Vec<HypothesisScore>>;
+
+    /// Exact scores and, per model, the inlier count of each full block of [`REJECTION_BLOCK`]
+    /// correspondences (`counts[i · (n / REJECTION_BLOCK) + k]`), so that the caller can apply
+    /// a test chosen later ([`EarlyRejection::apply`]). Needed by scorers that
+    /// [prefer large batches](Self::prefers_large_batches).
+    fn score_with_block_counts(
+        &mut self,
+        kind: ModelKind,
+        models: &[[f32; 9]],
+        threshold_px: f64,
+    ) -> Result<(Vec<HypothesisScore>, Vec<u32>)> {
+        let _ = (kind, models, threshold_px);
+        Err(Error::InvalidInput(format!(
+            "scorer {} gives no per-block inlier counts",
+            self.name()
+        )))
     }
 }
+
+/// Seed of the fixed shuffle of the prepared correspondences.
+const SHUFFLE_SEED: u64 = 0x5eed_5c0e;
 
 /// Correspondences in centred f32 coordinates, as every scorer sees them.
 #[derive(Debug, Clone, PartialEq)]
@@ -148,7 +241,8 @@ pub struct PreparedCorrespondences {
     pub centroid_current: [f64; 2],
     /// Centroid of the desired points (pixels, f64).
     pub centroid_desired: [f64; 2],
-    /// `(xc, yc, xd, yd)` per correspondence, centred, f32: one `vec4<f32>` each on the GPU.
+    /// `(xc, yc, xd, yd)` per correspondence, centred, f32, in a fixed shuffled order: one
+    /// `vec4<f32>` each on the GPU.
     pub points: Vec<[f32; 4]>,
 }
 
@@ -166,7 +260,7 @@ impl PreparedCorrespondences {
         };
         let cc = centroid(current);
         let cd = centroid(desired);
-        let points = current
+        let mut points: Vec<[f32; 4]> = current
             .iter()
             .zip(desired)
             .map(|(c, d)| {
@@ -178,6 +272,14 @@ impl PreparedCorrespondences {
                 ]
             })
             .collect();
+        // A fixed shuffle (Fisher–Yates): the early-rejection test reads the points in this
+        // order, and input sorted by quality or with outliers grouped must not bias it. Sums
+        // do not depend on the order.
+        let mut rng = CounterRng::new(SHUFFLE_SEED, points.len() as u64);
+        for i in (1..points.len()).rev() {
+            let j = rng.below(i + 1);
+            points.swap(i, j);
+        }
         Ok(Self {
             centroid_current: cc,
             centroid_desired: cd,
@@ -312,37 +414,50 @@ pub fn point_cost(kind: ModelKind, m: &[f32; 9], p: [f32; 4], t2: f32) -> (u32, 
     }
 }
 
-/// When a hypothesis may stop summing (see [`HypothesisScorer::score_bounded`]): at a partial
-/// cost ≥ `external`, or strictly above the lowest complete cost of the call so far. Costs only
-/// grow, so a stopped hypothesis can never be the selected one; which ones stop depends on
-/// thread timing, the selection does not.
-struct Bound {
+/// When a hypothesis stops (see [`HypothesisScorer::score_selecting`]): rejected by the test
+/// `rejection` after a full block; once the test has no entries left, at a partial cost ≥
+/// `external` or strictly above the lowest complete cost of the call so far. Costs only grow,
+/// so a stopped hypothesis can never be the selected one; which ones stop on the cost depends
+/// on thread timing, the selection does not.
+struct Bound<'a> {
     external: u64,
     running: Option<AtomicU64>,
+    rejection: &'a [u32],
 }
 
-impl Bound {
+impl Bound<'_> {
     fn exact() -> Self {
         Self {
             external: u64::MAX,
             running: None,
+            rejection: &[],
         }
     }
 
-    fn selecting(external: u64) -> Self {
-        Self {
+    fn selecting(external: u64, rejection: &[u32]) -> Bound<'_> {
+        Bound {
             external,
             running: Some(AtomicU64::new(u64::MAX)),
+            rejection,
         }
+    }
+
+    /// After `blocks` full blocks with `inliers` so far: rejected by the test?
+    #[inline]
+    fn rejects(&self, blocks: usize, inliers: u32) -> bool {
+        self.rejection
+            .get(blocks - 1)
+            .is_some_and(|&need| inliers < need)
     }
 
     #[inline]
-    fn hopeless(&self, partial: u64) -> bool {
-        partial >= self.external
-            || self
-                .running
-                .as_ref()
-                .is_some_and(|r| partial > r.load(Ordering::Relaxed))
+    fn hopeless(&self, blocks: usize, partial: u64) -> bool {
+        blocks >= self.rejection.len()
+            && (partial >= self.external
+                || self
+                    .running
+                    .as_ref()
+                    .is_some_and(|r| partial > r.load(Ordering::Relaxed)))
     }
 
     #[inline]
@@ -381,7 +496,11 @@ impl CpuScorer {
         }
         let t2 = threshold_sq_f32(threshold_px);
         // Parallel only when there is enough work to pay for the fork.
-        if models.len() > 1 && models.len() * self.xc.len() >= 16_384 {
+        // (A one-thread pool would only add a hand-over to its worker and back.)
+        if models.len() > 1
+            && models.len() * self.xc.len() >= 16_384
+            && rayon::current_num_threads() > 1
+        {
             Ok(models
                 .par_iter()
                 .map(|m| self.score_one(kind, m, t2, bound))
@@ -473,15 +592,27 @@ impl CpuScorer {
                 inliers[l] += inl as u32;
             }
             start += LANES;
-            // Every 8 vectors: flush the lane sums (they stay far below u32 overflow) and stop
-            // once the partial cost shows the model cannot be selected (costs only grow).
-            if start.is_multiple_of(LANES * 8) {
+            // After every full block: flush the lane sums (they stay far below u32 overflow),
+            // apply the rejection test, and stop once the partial cost shows the model cannot
+            // be selected (costs only grow).
+            if start.is_multiple_of(REJECTION_BLOCK) {
                 total_cost += cost.iter().map(|&c| c as u64).sum::<u64>();
+                total_inliers += inliers.iter().sum::<u32>();
                 cost = [0; LANES];
-                if bound.hopeless(total_cost) {
+                inliers = [0; LANES];
+                let blocks = start / REJECTION_BLOCK;
+                if bound.rejects(blocks, total_inliers) {
+                    return HypothesisScore {
+                        cost: REJECTED,
+                        inliers: total_inliers,
+                        checked: start as u32,
+                    };
+                }
+                if bound.hopeless(blocks, total_cost) {
                     return HypothesisScore {
                         cost: total_cost,
-                        inliers: total_inliers + inliers.iter().sum::<u32>(),
+                        inliers: total_inliers,
+                        checked: start as u32,
                     };
                 }
             }
@@ -503,6 +634,7 @@ impl CpuScorer {
         HypothesisScore {
             cost: total_cost,
             inliers: total_inliers,
+            checked: n as u32,
         }
     }
 }
@@ -540,14 +672,40 @@ impl HypothesisScorer for CpuScorer {
         self.score_all(kind, models, threshold_px, &Bound::exact())
     }
 
-    fn score_bounded(
+    fn score_selecting(
         &mut self,
         kind: ModelKind,
         models: &[[f32; 9]],
         threshold_px: f64,
         bound: u64,
+        rejection: &EarlyRejection,
     ) -> Result<Vec<HypothesisScore>> {
-        self.score_all(kind, models, threshold_px, &Bound::selecting(bound))
+        let bound = Bound::selecting(bound, &rejection.min_inliers);
+        self.score_all(kind, models, threshold_px, &bound)
+    }
+
+    fn score_with_block_counts(
+        &mut self,
+        kind: ModelKind,
+        models: &[[f32; 9]],
+        threshold_px: f64,
+    ) -> Result<(Vec<HypothesisScore>, Vec<u32>)> {
+        let scores = self.score(kind, models, threshold_px)?;
+        let t2 = threshold_sq_f32(threshold_px);
+        let blocks = self.xc.len() / REJECTION_BLOCK;
+        let mut counts = Vec::with_capacity(models.len() * blocks);
+        for m in models {
+            for k in 0..blocks {
+                let count = (k * REJECTION_BLOCK..(k + 1) * REJECTION_BLOCK)
+                    .filter(|&i| {
+                        let p = [self.xc[i], self.yc[i], self.xd[i], self.yd[i]];
+                        point_cost(kind, m, p, t2).1
+                    })
+                    .count();
+                counts.push(count as u32);
+            }
+        }
+        Ok((scores, counts))
     }
 
     fn name(&self) -> &'static str {
@@ -620,7 +778,14 @@ mod tests {
                 cost += c as u64;
                 inl += i as u32;
             }
-            assert_eq!(got, HypothesisScore { cost, inliers: inl });
+            assert_eq!(
+                got,
+                HypothesisScore {
+                    cost,
+                    inliers: inl,
+                    checked: 1000
+                }
+            );
             assert!(inl > 300 && inl < 1000, "{kind:?}: {inl}");
         }
         // The AVX2 and portable builds of the loop agree bit for bit.
@@ -634,9 +799,9 @@ mod tests {
             );
             // Bounded: exact below the bound, at least the bound above it.
             let full = s.score_one(kind, &cm, t2, &exact);
-            let above = Bound::selecting(full.cost + 1);
+            let above = Bound::selecting(full.cost + 1, &[]);
             assert_eq!(s.score_one(kind, &cm, t2, &above), full);
-            let below = Bound::selecting(full.cost / 2);
+            let below = Bound::selecting(full.cost / 2, &[]);
             assert!(s.score_one(kind, &cm, t2, &below).cost >= full.cost / 2);
         }
         // An all-zero model: everything is an outlier.
@@ -673,7 +838,13 @@ mod tests {
             let want = best_index(&full).unwrap();
             for bound in [u64::MAX, full[want].cost + 1, full[want].cost, 0] {
                 let got = s
-                    .score_bounded(ModelKind::Fundamental, &models, 1.0, bound)
+                    .score_selecting(
+                        ModelKind::Fundamental,
+                        &models,
+                        1.0,
+                        bound,
+                        &EarlyRejection::none(),
+                    )
                     .unwrap();
                 if full[want].cost < bound {
                     let b = best_index(&got).unwrap();
@@ -683,6 +854,67 @@ mod tests {
                     assert!(got.iter().all(|g| g.cost >= full[want].cost.min(bound)));
                 }
             }
+        }
+    }
+
+    #[test]
+    fn early_rejection_stops_where_the_block_counts_say() {
+        use crate::geometry::ransac::best_index;
+        let mut rng = crate::geometry::rng::CounterRng::new(5, 2);
+        let n = 1000;
+        let cur: Vec<[f64; 2]> = (0..n)
+            .map(|_| [rng.unit_f64() * 640.0, rng.unit_f64() * 480.0])
+            .collect();
+        // 60 % follow an x translation, the rest are random.
+        let des: Vec<[f64; 2]> = cur
+            .iter()
+            .enumerate()
+            .map(|(i, p)| {
+                if i % 5 < 3 {
+                    [p[0] + 5.0 + 0.3 * rng.normal(), p[1] + 0.3 * rng.normal()]
+                } else {
+                    [rng.unit_f64() * 640.0, rng.unit_f64() * 480.0]
+                }
+            })
+            .collect();
+        let prep = PreparedCorrespondences::new(&cur, &des).unwrap();
+        let mut s = CpuScorer::new();
+        s.set_correspondences(&prep).unwrap();
+        let base = Matrix3::new(0.0, 0.0, 0.0, 0.0, 0.0, -1.0, 0.0, 1.0, 0.0);
+        let models: Vec<[f32; 9]> = (0..200)
+            .map(|k| {
+                let eps = if k % 10 == 0 { 1e-5 } else { 0.05 };
+                let m = base + Matrix3::from_fn(|_, _| eps * rng.normal());
+                prep.centred_model(ModelKind::Fundamental, &m)
+            })
+            .collect();
+        let test = EarlyRejection::sprt(0.5, 0.05, 50.0, n);
+        assert_eq!(test.min_inliers.len(), n / REJECTION_BLOCK);
+        let (full, counts) = s
+            .score_with_block_counts(ModelKind::Fundamental, &models, 1.0)
+            .unwrap();
+        let blocks = n / REJECTION_BLOCK;
+        let want: Vec<HypothesisScore> = (0..models.len())
+            .map(|i| test.apply(full[i], &counts[i * blocks..(i + 1) * blocks]))
+            .collect();
+        let rejected = want.iter().filter(|w| w.cost == REJECTED).count();
+        assert!(rejected > 100 && rejected < 200, "{rejected} rejected");
+        let got = s
+            .score_selecting(ModelKind::Fundamental, &models, 1.0, u64::MAX, &test)
+            .unwrap();
+        for (g, w) in got.iter().zip(&want) {
+            if w.cost == REJECTED {
+                assert_eq!(g, w);
+                assert!(w.checked < n as u32);
+            } else {
+                assert_ne!(g.cost, REJECTED);
+            }
+        }
+        assert_eq!(best_index(&got), best_index(&want));
+        // The block counts add up to the full inlier counts where the blocks cover all points.
+        for i in 0..models.len() {
+            let sum: u32 = counts[i * blocks..(i + 1) * blocks].iter().sum();
+            assert!(sum <= full[i].inliers);
         }
     }
 }

@@ -38,6 +38,9 @@ pub struct RansacConfig {
     pub final_schedule: Vec<f64>,
     /// DEGENSAC plane test on improving fundamental-matrix samples.
     pub degensac: bool,
+    /// Reject hypotheses early by the sequential probability ratio test (SPRT, adaptive, in
+    /// integer form so that every scorer takes the same decisions; `geometry::scorer`).
+    pub early_rejection: bool,
     /// Threshold of the plane tests, as a multiple of `threshold_px` (the transfer error adds
     /// the noise of both images).
     pub plane_threshold_factor: f64,
@@ -71,6 +74,7 @@ impl Default for RansacConfig {
             final_schedule: vec![2.0; 20],
             lo_samples: 10,
             degensac: true,
+            early_rejection: true,
             plane_threshold_factor: 3.0,
             min_inliers: 15,
             min_parallax_points: 8,
