@@ -554,7 +554,7 @@ impl Fit<'_> {
     fn plane_verdict(&mut self, inliers: &[bool]) -> Result<(Degeneracy, Option<Matrix3<f64>>)> {
         let idx: Vec<usize> = (0..inliers.len()).filter(|&i| inliers[i]).collect();
         let plane_t = self.config.threshold_px * self.config.plane_threshold_factor;
-        const PLANE_HYPOTHESES: usize = 64;
+        const PLANE_HYPOTHESES: usize = 24;
         let mut models = Vec::with_capacity(PLANE_HYPOTHESES);
         for k in 0..PLANE_HYPOTHESES as u64 {
             let mut rng = CounterRng::new(self.config.seed, STREAM_PLANE + k);

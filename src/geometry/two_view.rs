@@ -71,7 +71,7 @@ impl Default for RansacConfig {
             batch_size: 256,
             seed: 0,
             lo_schedule: vec![2.0; 4],
-            final_schedule: vec![2.0; 20],
+            final_schedule: vec![2.0; 6],
             lo_samples: 10,
             degensac: true,
             early_rejection: true,
