@@ -8,8 +8,10 @@
 
 use nalgebra::Matrix3;
 
-use super::linalg::{mat3_from_row_major, normalize_frobenius, null_space_9, svd3, Scatter9};
-use super::normalize::Normalization;
+use super::linalg::{
+    mat3_from_row_major, normalize_frobenius, null_space_9, rank2_truncation, Scatter9,
+};
+use super::normalize::{monomials, support_centroids, Normalization, DEGREE, PAIR};
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -22,15 +24,15 @@ pub fn epipolar_row(current: [f64; 2], desired: [f64; 2]) -> [f64; 9] {
     [xd * xc, xd * yc, xd, yd * xc, yd * yc, yd, xc, yc, 1.0]
 }
 
-/// The closest rank-2 matrix in Frobenius norm (third singular value set to zero), by faer's
-/// SVD. `None` for non-finite input or a matrix of rank < 2.
+/// The closest rank-2 matrix in Frobenius norm (third singular value set to zero), unit
+/// Frobenius norm, by a Jacobi SVD accurate near a zero singular value (see `linalg`). `None`
+/// for non-finite input or a matrix of rank < 2.
 pub fn enforce_rank2(f: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-    let (u, mut s, v) = svd3(f)?;
+    let (r, s) = rank2_truncation(f)?;
     if !(s[1] > 1e-12 * s[0]) {
         return None;
     }
-    s[2] = 0.0;
-    normalize_frobenius(&(u * Matrix3::from_diagonal(&s) * v.transpose()))
+    normalize_frobenius(&r)
 }
 
 fn check_pair(current: &[[f64; 2]], desired: &[[f64; 2]], needed: usize) -> Result<()> {
@@ -74,23 +76,67 @@ pub fn eight_point_weighted(
         }
     }
     let degenerate = || Error::Degenerate("the correspondences do not determine F".into());
-    // Normalise over the points used, unweighted: weights change the residuals' importance,
-    // not the conditioning (a weighted centroid lets a few heavy points set the scale).
-    let support: Option<Vec<f64>> =
-        weights.map(|w| w.iter().map(|&v| if v > 0.0 { 1.0 } else { 0.0 }).collect());
-    let nc = Normalization::hartley(current, support.as_deref()).ok_or_else(degenerate)?;
-    let nd = Normalization::hartley(desired, support.as_deref()).ok_or_else(degenerate)?;
-    let mut scatter = Scatter9::default();
-    for i in 0..current.len() {
-        let w = weights.map_or(1.0, |w| w[i]);
-        if w > 0.0 {
-            scatter.add(&epipolar_row(nc.apply(current[i]), nd.apply(desired[i])), w);
-        }
-    }
+    let (scatter, nc, nd) = epipolar_scatter(current, desired, weights).ok_or_else(degenerate)?;
     let v = scatter.smallest_eigenvector().ok_or_else(degenerate)?;
     let f_norm = enforce_rank2(&mat3_from_row_major(&v)).ok_or_else(degenerate)?;
     let f = nd.transform.transpose() * f_norm * nc.transform;
     normalize_frobenius(&f).ok_or_else(degenerate)
+}
+
+/// Σ wᵢ rᵢrᵢᵀ over the rows [`epipolar_row`] of the Hartley-normalised points with positive
+/// weight, and the two normalisations; `None` when either point set has no scale.
+///
+/// The normalisation is over the points used, unweighted: weights change the residuals'
+/// importance, not the conditioning (a weighted centroid lets a few heavy points set the
+/// scale). One pass after the centroids does both the mean distances and the sums: rᵢ is
+/// x_d ⊗ x_c, so rᵢrᵢᵀ = (x_d x_dᵀ) ⊗ (x_c x_cᵀ) has 36 distinct entries, products of the
+/// monomials of the centred points; normalising afterwards scales each by powers of the scales.
+fn epipolar_scatter(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+) -> Option<(Scatter9, Normalization, Normalization)> {
+    let (mc, md, n) = support_centroids(current, desired, weights)?;
+    let mut sums = [[0.0; 6]; 6];
+    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
+    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+        let w = weights.map_or(1.0, |w| w[i]);
+        if !(w > 0.0) {
+            continue;
+        }
+        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
+        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
+        dist_c[i % 4] += (cx * cx + cy * cy).sqrt();
+        dist_d[i % 4] += (dx * dx + dy * dy).sqrt();
+        let cm = monomials(cx, cy);
+        let dm = monomials(dx, dy).map(|m| w * m);
+        for (row, &a) in sums.iter_mut().zip(&dm) {
+            for (s, &b) in row.iter_mut().zip(&cm) {
+                *s += a * b;
+            }
+        }
+    }
+    let mean = |l: [f64; 4]| ((l[0] + l[1]) + (l[2] + l[3])) / n;
+    let nc = Normalization::from_centroid(mc, mean(dist_c))?;
+    let nd = Normalization::from_centroid(md, mean(dist_d))?;
+    let (sc, sd) = (nc.scale(), nd.scale());
+    let (pc, pd) = ([1.0, sc, sc * sc], [1.0, sd, sd * sd]);
+    for (a, row) in sums.iter_mut().enumerate() {
+        for (b, s) in row.iter_mut().enumerate() {
+            *s *= pd[DEGREE[a]] * pc[DEGREE[b]];
+        }
+    }
+    let mut m = [[0.0; 9]; 9];
+    for i in 0..3 {
+        for j in 0..3 {
+            for k in 0..3 {
+                for l in 0..3 {
+                    m[3 * i + j][3 * k + l] = sums[PAIR[i][k]][PAIR[j][l]];
+                }
+            }
+        }
+    }
+    Some((Scatter9::from_upper(m), nc, nd))
 }
 
 /// 7-point algorithm on exactly seven correspondences, in the coordinates given (the caller
@@ -102,11 +148,11 @@ pub fn seven_point_raw(current: &[[f64; 2]; 7], desired: &[[f64; 2]; 7]) -> Vec<
     for i in 0..7 {
         rows[i] = epipolar_row(current[i], desired[i]);
     }
-    let Some(ns) = null_space_9(&rows) else {
+    let Some([n1, n2]) = null_space_9::<7, 2>(&rows) else {
         return Vec::new();
     };
-    let f1 = mat3_from_row_major(&ns[0]);
-    let f2 = mat3_from_row_major(&ns[1]);
+    let f1 = mat3_from_row_major(&n1);
+    let f2 = mat3_from_row_major(&n2);
     let d = f1 - f2;
     // det(F2 + x·D) is a cubic in x: four samples determine it exactly.
     let p = |x: f64| (f2 + d * x).determinant();
@@ -117,7 +163,8 @@ pub fn seven_point_raw(current: &[[f64; 2]; 7], desired: &[[f64; 2]; 7]) -> Vec<
     let c3 = (p2 - 4.0 * c2 - c0 - 2.0 * odd) / 6.0;
     let c1 = odd - c3;
     let mut out = Vec::with_capacity(3);
-    for x in solve_cubic(c3, c2, c1, c0) {
+    let (roots, count) = cubic_roots(c3, c2, c1, c0);
+    for &x in &roots[..count] {
         if let Some(f) = normalize_frobenius(&(f2 + d * x)) {
             out.push(f);
         }
@@ -152,12 +199,34 @@ pub fn seven_point(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Result<Vec<Mat
 /// Real roots of c3·x³ + c2·x² + c1·x + c0, polished by Newton steps. Degrades to the quadratic
 /// or linear case when leading coefficients vanish.
 pub fn solve_cubic(c3: f64, c2: f64, c1: f64, c0: f64) -> Vec<f64> {
+    let (roots, count) = cubic_roots(c3, c2, c1, c0);
+    roots[..count].to_vec()
+}
+
+/// Up to three roots, on the stack.
+#[derive(Default)]
+struct Roots {
+    x: [f64; 3],
+    len: usize,
+}
+
+impl Roots {
+    fn push(&mut self, v: f64) {
+        if self.len < 3 {
+            self.x[self.len] = v;
+            self.len += 1;
+        }
+    }
+}
+
+/// [`solve_cubic`] without the allocation: the roots and how many there are.
+fn cubic_roots(c3: f64, c2: f64, c1: f64, c0: f64) -> ([f64; 3], usize) {
     let scale = c3.abs().max(c2.abs()).max(c1.abs()).max(c0.abs());
     if !(scale > 0.0) || !scale.is_finite() {
-        return Vec::new();
+        return ([0.0; 3], 0);
     }
     let (c3, c2, c1, c0) = (c3 / scale, c2 / scale, c1 / scale, c0 / scale);
-    let mut roots = Vec::with_capacity(3);
+    let mut roots = Roots::default();
     if c3.abs() < 1e-12 {
         if c2.abs() < 1e-12 {
             if c1.abs() > 1e-12 {
@@ -196,20 +265,25 @@ pub fn solve_cubic(c3: f64, c2: f64, c1: f64, c0: f64) -> Vec<f64> {
             }
         }
     }
-    for x in roots.iter_mut() {
+    let mut out = ([0.0; 3], 0);
+    for &r in &roots.x[..roots.len] {
+        let mut x = r;
         for _ in 0..2 {
-            let f = ((c3 * *x + c2) * *x + c1) * *x + c0;
-            let df = (3.0 * c3 * *x + 2.0 * c2) * *x + c1;
+            let f = ((c3 * x + c2) * x + c1) * x + c0;
+            let df = (3.0 * c3 * x + 2.0 * c2) * x + c1;
             if df != 0.0 {
                 let step = f / df;
                 if step.is_finite() {
-                    *x -= step;
+                    x -= step;
                 }
             }
         }
+        if x.is_finite() {
+            out.0[out.1] = x;
+            out.1 += 1;
+        }
     }
-    roots.retain(|x| x.is_finite());
-    roots
+    out
 }
 
 #[cfg(test)]

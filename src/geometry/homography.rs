@@ -7,7 +7,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::linalg::{mat3_from_row_major, normalize_frobenius, null_space_9, Scatter9};
-use super::normalize::Normalization;
+use super::normalize::{monomials, support_centroids, Normalization, DEGREE, PAIR};
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -45,8 +45,8 @@ pub fn four_point_raw(current: &[[f64; 2]; 4], desired: &[[f64; 2]; 4]) -> Optio
         rows[2 * i] = r[0];
         rows[2 * i + 1] = r[1];
     }
-    let ns = null_space_9(&rows)?;
-    let h = normalize_frobenius(&mat3_from_row_major(&ns[0]))?;
+    let [n] = null_space_9::<8, 1>(&rows)?;
+    let h = normalize_frobenius(&mat3_from_row_major(&n))?;
     // Collinear triples make H singular: reject near-singular solutions.
     if h.determinant().abs() < 1e-10 {
         return None;
@@ -62,6 +62,13 @@ pub fn dlt(
     weights: Option<&[f64]>,
 ) -> Result<Matrix3<f64>> {
     check_same_length(current, desired)?;
+    if let Some(w) = weights {
+        if w.len() != current.len() || w.iter().any(|v| !(v.is_finite() && *v >= 0.0)) {
+            return Err(Error::InvalidInput(
+                "weights must be finite, non-negative, one per correspondence".into(),
+            ));
+        }
+    }
     let used = weights.map_or(current.len(), |w| w.iter().filter(|&&v| v > 0.0).count());
     if used < 4 {
         return Err(Error::TooFewCorrespondences {
@@ -71,21 +78,7 @@ pub fn dlt(
     }
     check_finite(current, desired)?;
     let degenerate = || Error::Degenerate("the correspondences do not determine H".into());
-    // Normalise over the points used, unweighted: weights change the residuals' importance,
-    // not the conditioning (a weighted centroid lets a few heavy points set the scale).
-    let support: Option<Vec<f64>> =
-        weights.map(|w| w.iter().map(|&v| if v > 0.0 { 1.0 } else { 0.0 }).collect());
-    let nc = Normalization::hartley(current, support.as_deref()).ok_or_else(degenerate)?;
-    let nd = Normalization::hartley(desired, support.as_deref()).ok_or_else(degenerate)?;
-    let mut scatter = Scatter9::default();
-    for i in 0..current.len() {
-        let w = weights.map_or(1.0, |w| w[i]);
-        if w > 0.0 {
-            for r in homography_rows(nc.apply(current[i]), nd.apply(desired[i])) {
-                scatter.add(&r, w);
-            }
-        }
-    }
+    let (scatter, nc, nd) = homography_scatter(current, desired, weights).ok_or_else(degenerate)?;
     let v = scatter.smallest_eigenvector().ok_or_else(degenerate)?;
     let h = nd.inverse * mat3_from_row_major(&v) * nc.transform;
     let mut h = normalize_frobenius(&h).ok_or_else(degenerate)?;
@@ -98,6 +91,65 @@ pub fn dlt(
         h = -h;
     }
     Ok(h)
+}
+
+/// Σ wᵢ (r₁r₁ᵀ + r₂r₂ᵀ) over the [`homography_rows`] of the Hartley-normalised points with
+/// positive weight, and the two normalisations; `None` when either point set has no scale.
+///
+/// Normalised over the points used, unweighted (weights set the residuals' importance, not the
+/// conditioning). With c = (x_c, y_c, 1) and C = ccᵀ the rows are (0, −c, y_d c) and
+/// (c, 0, −x_d c), so the 3×3 blocks of the sum are C, C, −x_d C, −y_d C and (x_d² + y_d²) C:
+/// 24 sums of monomials of the centred points, scaled to the normalisation afterwards.
+fn homography_scatter(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+) -> Option<(Scatter9, Normalization, Normalization)> {
+    let (mc, md, n) = support_centroids(current, desired, weights)?;
+    // sums[g][b]: Σ w·g·monomial_b(c) for g = 1, x_d, y_d, x_d² + y_d².
+    let mut sums = [[0.0; 6]; 4];
+    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
+    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+        let w = weights.map_or(1.0, |w| w[i]);
+        if !(w > 0.0) {
+            continue;
+        }
+        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
+        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
+        let (rc, rd) = (cx * cx + cy * cy, dx * dx + dy * dy);
+        dist_c[i % 4] += rc.sqrt();
+        dist_d[i % 4] += rd.sqrt();
+        let cm = monomials(cx, cy);
+        let g = [w, w * dx, w * dy, w * rd];
+        for (row, &a) in sums.iter_mut().zip(&g) {
+            for (s, &b) in row.iter_mut().zip(&cm) {
+                *s += a * b;
+            }
+        }
+    }
+    let mean = |l: [f64; 4]| ((l[0] + l[1]) + (l[2] + l[3])) / n;
+    let nc = Normalization::from_centroid(mc, mean(dist_c))?;
+    let nd = Normalization::from_centroid(md, mean(dist_d))?;
+    let (sc, sd) = (nc.scale(), nd.scale());
+    let pc = [1.0, sc, sc * sc];
+    let pd = [1.0, sd, sd, sd * sd];
+    for (g, row) in sums.iter_mut().enumerate() {
+        for (b, s) in row.iter_mut().enumerate() {
+            *s *= pd[g] * pc[DEGREE[b]];
+        }
+    }
+    let mut m = [[0.0; 9]; 9];
+    for j in 0..3 {
+        for l in 0..3 {
+            let k = PAIR[j][l];
+            m[j][l] = sums[0][k];
+            m[3 + j][3 + l] = sums[0][k];
+            m[j][6 + l] = -sums[1][k];
+            m[3 + j][6 + l] = -sums[2][k];
+            m[6 + j][6 + l] = sums[3][k];
+        }
+    }
+    Some((Scatter9::from_upper(m), nc, nd))
 }
 
 /// Normalised 4-point homography on exactly four correspondences.

@@ -12,31 +12,64 @@ pub struct Normalization {
     pub inverse: Matrix3<f64>,
 }
 
+/// Independent partial sums per lane: breaks the add-latency chain and lets the compiler use
+/// vector instructions; the lanes are combined in a fixed order (deterministic).
+const LANES: usize = 4;
+
+#[inline]
+fn lane_sum(l: [f64; LANES]) -> f64 {
+    (l[0] + l[1]) + (l[2] + l[3])
+}
+
 impl Normalization {
     /// The Hartley normalisation of `points` (optionally weighted); `None` when all points (with
     /// positive weight) coincide, or there are none: no scale can be defined.
     pub fn hartley(points: &[[f64; 2]], weights: Option<&[f64]>) -> Option<Self> {
-        let weight = |i: usize| weights.map_or(1.0, |w| w[i]);
-        let mut sum_w = 0.0;
-        let (mut mx, mut my) = (0.0, 0.0);
-        for (i, p) in points.iter().enumerate() {
-            let w = weight(i);
-            sum_w += w;
-            mx += w * p[0];
-            my += w * p[1];
+        match weights {
+            None => Self::hartley_by(points, |_| 1.0),
+            Some(w) if w.len() == points.len() => Self::hartley_by(points, |i| w[i]),
+            Some(_) => None,
         }
+    }
+
+    /// The Hartley normalisation of the points with positive weight, each counted once: what
+    /// the weighted least-squares solvers use (weights set the residuals' importance, not the
+    /// conditioning).
+    pub fn hartley_support(points: &[[f64; 2]], weights: &[f64]) -> Option<Self> {
+        if weights.len() != points.len() {
+            return None;
+        }
+        Self::hartley_by(points, |i| if weights[i] > 0.0 { 1.0 } else { 0.0 })
+    }
+
+    #[inline]
+    fn hartley_by(points: &[[f64; 2]], weight: impl Fn(usize) -> f64) -> Option<Self> {
+        let (mut sw, mut sx, mut sy) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
+        for (i, p) in points.iter().enumerate() {
+            let (l, w) = (i % LANES, weight(i));
+            sw[l] += w;
+            sx[l] += w * p[0];
+            sy[l] += w * p[1];
+        }
+        let sum_w = lane_sum(sw);
         if !(sum_w > 0.0) {
             return None;
         }
-        mx /= sum_w;
-        my /= sum_w;
-        let mut mean_dist = 0.0;
+        let (mx, my) = (lane_sum(sx) / sum_w, lane_sum(sy) / sum_w);
+        let mut sd = [0.0; LANES];
         for (i, p) in points.iter().enumerate() {
-            mean_dist += weight(i) * ((p[0] - mx).powi(2) + (p[1] - my).powi(2)).sqrt();
+            sd[i % LANES] += weight(i) * ((p[0] - mx).powi(2) + (p[1] - my).powi(2)).sqrt();
         }
-        mean_dist /= sum_w;
+        Self::from_centroid([mx, my], lane_sum(sd) / sum_w)
+    }
+
+    /// The normalisation with the given centroid and mean distance from it (for callers that
+    /// fuse those sums with their own pass over the points); `None` when the mean distance is
+    /// negligible against the centroid or not finite.
+    pub fn from_centroid(centroid: [f64; 2], mean_dist: f64) -> Option<Self> {
+        let [mx, my] = centroid;
         let scale_ref = mx.abs().max(my.abs()).max(1.0);
-        if !(mean_dist > 1e-12 * scale_ref) || !mean_dist.is_finite() {
+        if !(mean_dist > 1e-12 * scale_ref) || !mean_dist.is_finite() || !scale_ref.is_finite() {
             return None;
         }
         let s = std::f64::consts::SQRT_2 / mean_dist;
@@ -46,12 +79,54 @@ impl Normalization {
         })
     }
 
+    /// The scale factor s of `T` (normalised = s·(x − centroid)).
+    #[inline]
+    pub fn scale(&self) -> f64 {
+        self.transform[(0, 0)]
+    }
+
     /// The normalised image of one point.
     #[inline]
     pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
         let t = &self.transform;
         [t[(0, 0)] * p[0] + t[(0, 2)], t[(1, 1)] * p[1] + t[(1, 2)]]
     }
+}
+
+/// Symmetric monomials aᵢaₖ (i ≤ k) of a homogeneous point a = (x, y, 1): x², xy, x, y², y, 1.
+/// The scatter matrices of the linear solvers are sums of products of these, so the solvers
+/// accumulate 36 (F) or 24 (H) sums per point instead of the 45 of a 9×9 outer product.
+#[inline]
+pub(crate) fn monomials(x: f64, y: f64) -> [f64; 6] {
+    [x * x, x * y, x, y * y, y, 1.0]
+}
+
+/// Index into [`monomials`] of aᵢaₖ.
+pub(crate) const PAIR: [[usize; 3]; 3] = [[0, 1, 2], [1, 3, 4], [2, 4, 5]];
+
+/// Degree in (x, y) of each of [`monomials`]: under x → s·x it scales by s^degree.
+pub(crate) const DEGREE: [usize; 6] = [2, 2, 1, 2, 1, 0];
+
+/// Centroids of the used points (positive weight, or all without weights) in both images and
+/// how many there are; the first pass of the solvers' fused normalisation. `None` when no
+/// point is used.
+pub(crate) fn support_centroids(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+) -> Option<([f64; 2], [f64; 2], f64)> {
+    let mut acc = [[0.0; LANES]; 5];
+    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+        let u = weights.map_or(1.0, |w| if w[i] > 0.0 { 1.0 } else { 0.0 });
+        let l = i % LANES;
+        acc[0][l] += u;
+        acc[1][l] += u * c[0];
+        acc[2][l] += u * c[1];
+        acc[3][l] += u * d[0];
+        acc[4][l] += u * d[1];
+    }
+    let [n, cx, cy, dx, dy] = acc.map(lane_sum);
+    (n > 0.0).then(|| ([cx / n, cy / n], [dx / n, dy / n], n))
 }
 
 #[cfg(test)]
