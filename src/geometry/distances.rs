@@ -20,14 +20,27 @@ pub fn epipolar_line_current(f: &Matrix3<f64>, desired: [f64; 2]) -> Vector3<f64
     f.transpose() * h(desired)
 }
 
+/// The epipolar residual e = x_dᵀ F x_c and its squared gradient
+/// g = (F x_c)₀² + (F x_c)₁² + (Fᵀ x_d)₀² + (Fᵀ x_d)₁², the two parts of the Sampson distance
+/// e²/g (written out: the callers in loops over all points want the parts, not a division).
+#[inline]
+pub fn sampson_parts(f: &Matrix3<f64>, current: [f64; 2], desired: [f64; 2]) -> (f64, f64) {
+    let [xc, yc] = current;
+    let [xd, yd] = desired;
+    let l0 = f[(0, 0)] * xc + f[(0, 1)] * yc + f[(0, 2)];
+    let l1 = f[(1, 0)] * xc + f[(1, 1)] * yc + f[(1, 2)];
+    let l2 = f[(2, 0)] * xc + f[(2, 1)] * yc + f[(2, 2)];
+    let m0 = f[(0, 0)] * xd + f[(1, 0)] * yd + f[(2, 0)];
+    let m1 = f[(0, 1)] * xd + f[(1, 1)] * yd + f[(2, 1)];
+    let e = xd * l0 + yd * l1 + l2;
+    (e, l0 * l0 + l1 * l1 + m0 * m0 + m1 * m1)
+}
+
 /// Squared Sampson distance (first-order geometric error, px²):
 /// e² / ((F x_c)₀² + (F x_c)₁² + (Fᵀ x_d)₀² + (Fᵀ x_d)₁²). Infinite when the gradient vanishes.
 #[inline]
 pub fn sampson_sq(f: &Matrix3<f64>, current: [f64; 2], desired: [f64; 2]) -> f64 {
-    let l = epipolar_line_desired(f, current);
-    let m = epipolar_line_current(f, desired);
-    let e = h(desired).dot(&l);
-    let g = l[0] * l[0] + l[1] * l[1] + m[0] * m[0] + m[1] * m[1];
+    let (e, g) = sampson_parts(f, current, desired);
     if g > 0.0 {
         e * e / g
     } else {

@@ -11,7 +11,7 @@ use nalgebra::Matrix3;
 use super::linalg::{
     mat3_from_row_major, normalize_frobenius, null_space_9, rank2_truncation, Scatter9,
 };
-use super::normalize::{monomials, support_centroids, Normalization, DEGREE, PAIR};
+use super::normalize::{dispatch_wide, monomials, support_centroids, Normalization, DEGREE, PAIR};
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -67,13 +67,23 @@ pub fn eight_point_weighted(
                 "weights must be finite, non-negative, one per correspondence".into(),
             ));
         }
-        let used = w.iter().filter(|&&v| v > 0.0).count();
-        if used < 8 {
-            return Err(Error::TooFewCorrespondences {
-                needed: 8,
-                got: used,
-            });
-        }
+    }
+    eight_point_prevalidated(current, desired, weights)
+}
+
+/// [`eight_point_weighted`] for input already known to be valid (finite points, equal
+/// lengths, finite non-negative weights), e.g. IRLS's selection: skips those passes.
+pub(crate) fn eight_point_prevalidated(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+) -> Result<Matrix3<f64>> {
+    let used = weights.map_or(current.len(), |w| w.iter().filter(|&&v| v > 0.0).count());
+    if used < 8 {
+        return Err(Error::TooFewCorrespondences {
+            needed: 8,
+            got: used,
+        });
     }
     let degenerate = || Error::Degenerate("the correspondences do not determine F".into());
     let (scatter, nc, nd) = epipolar_scatter(current, desired, weights).ok_or_else(degenerate)?;
@@ -97,25 +107,13 @@ fn epipolar_scatter(
     weights: Option<&[f64]>,
 ) -> Option<(Scatter9, Normalization, Normalization)> {
     let (mc, md, n) = support_centroids(current, desired, weights)?;
-    let mut sums = [[0.0; 6]; 6];
-    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
-    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
-        let w = weights.map_or(1.0, |w| w[i]);
-        if !(w > 0.0) {
-            continue;
-        }
-        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
-        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
-        dist_c[i % 4] += (cx * cx + cy * cy).sqrt();
-        dist_d[i % 4] += (dx * dx + dy * dy).sqrt();
-        let cm = monomials(cx, cy);
-        let dm = monomials(dx, dy).map(|m| w * m);
-        for (row, &a) in sums.iter_mut().zip(&dm) {
-            for (s, &b) in row.iter_mut().zip(&cm) {
-                *s += a * b;
-            }
-        }
-    }
+    let (mut sums, dist_c, dist_d) = dispatch_wide!(epipolar_sums(
+            current: &[[f64; 2]],
+            desired: &[[f64; 2]],
+            weights: Option<&[f64]>,
+            mc: [f64; 2],
+            md: [f64; 2],
+        ) -> Sums<6>);
     let mean = |l: [f64; 4]| ((l[0] + l[1]) + (l[2] + l[3])) / n;
     let nc = Normalization::from_centroid(mc, mean(dist_c))?;
     let nd = Normalization::from_centroid(md, mean(dist_d))?;
@@ -137,6 +135,40 @@ fn epipolar_scatter(
         }
     }
     Some((Scatter9::from_upper(m), nc, nd))
+}
+
+/// The pass of [`epipolar_scatter`] after the centroids: the 6×6 monomial sums and the lane
+/// sums of the distances to the centroids.
+type Sums<const G: usize> = ([[f64; 6]; G], [f64; 4], [f64; 4]);
+
+#[inline(always)]
+fn epipolar_sums(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+    mc: [f64; 2],
+    md: [f64; 2],
+) -> Sums<6> {
+    let mut sums = [[0.0; 6]; 6];
+    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
+    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+        let w = weights.map_or(1.0, |w| w[i]);
+        if !(w > 0.0) {
+            continue;
+        }
+        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
+        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
+        dist_c[i % 4] += (cx * cx + cy * cy).sqrt();
+        dist_d[i % 4] += (dx * dx + dy * dy).sqrt();
+        let cm = monomials(cx, cy);
+        let dm = monomials(dx, dy).map(|m| w * m);
+        for (row, &a) in sums.iter_mut().zip(&dm) {
+            for (s, &b) in row.iter_mut().zip(&cm) {
+                *s += a * b;
+            }
+        }
+    }
+    (sums, dist_c, dist_d)
 }
 
 /// 7-point algorithm on exactly seven correspondences, in the coordinates given (the caller
@@ -304,5 +336,49 @@ mod tests {
         assert!((r[0] - 1.0).abs() < 1e-12);
         let r = solve_cubic(0.0, 1.0, -3.0, 2.0); // quadratic: 1, 2
         assert_eq!(r.len(), 2);
+    }
+
+    #[test]
+    fn wide_and_plain_scatter_sums_are_bit_identical() {
+        let mut rng = crate::geometry::rng::CounterRng::new(4, 4);
+        let pts = |rng: &mut crate::geometry::rng::CounterRng| -> Vec<[f64; 2]> {
+            (0..203)
+                .map(|_| [640.0 * rng.unit_f64(), 480.0 * rng.unit_f64()])
+                .collect()
+        };
+        let (current, desired) = (pts(&mut rng), pts(&mut rng));
+        let w: Vec<f64> = (0..203)
+            .map(|i| if i % 5 == 0 { 0.0 } else { rng.unit_f64() })
+            .collect();
+        let weights = Some(&w[..]);
+        let (mc, md, _) = support_centroids(&current, &desired, weights).unwrap();
+        let plain = epipolar_sums(&current, &desired, weights, mc, md);
+        let (current, desired) = (&current[..], &desired[..]);
+        let wide = dispatch_wide!(epipolar_sums(
+            current: &[[f64; 2]],
+            desired: &[[f64; 2]],
+            weights: Option<&[f64]>,
+            mc: [f64; 2],
+            md: [f64; 2],
+        ) -> Sums<6>);
+        assert_eq!(plain, wide);
+        // And the scatter agrees with the plain 9×9 outer products of the normalised rows.
+        let (scatter, nc, nd) = epipolar_scatter(current, desired, weights).unwrap();
+        let mut reference = Scatter9::default();
+        for i in 0..current.len() {
+            if w[i] > 0.0 {
+                reference.add(
+                    &epipolar_row(nc.apply(current[i]), nd.apply(desired[i])),
+                    w[i],
+                );
+            }
+        }
+        let (a, b) = (
+            scatter.smallest_eigenvector(),
+            reference.smallest_eigenvector(),
+        );
+        let (a, b) = (a.unwrap(), b.unwrap());
+        let d: f64 = a.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum();
+        assert!(d.sqrt() < 1e-12, "{}", d.sqrt());
     }
 }

@@ -7,7 +7,7 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::linalg::{mat3_from_row_major, normalize_frobenius, null_space_9, Scatter9};
-use super::normalize::{monomials, support_centroids, Normalization, DEGREE, PAIR};
+use super::normalize::{dispatch_wide, monomials, support_centroids, Normalization, DEGREE, PAIR};
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -106,27 +106,13 @@ fn homography_scatter(
     weights: Option<&[f64]>,
 ) -> Option<(Scatter9, Normalization, Normalization)> {
     let (mc, md, n) = support_centroids(current, desired, weights)?;
-    // sums[g][b]: Σ w·g·monomial_b(c) for g = 1, x_d, y_d, x_d² + y_d².
-    let mut sums = [[0.0; 6]; 4];
-    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
-    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
-        let w = weights.map_or(1.0, |w| w[i]);
-        if !(w > 0.0) {
-            continue;
-        }
-        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
-        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
-        let (rc, rd) = (cx * cx + cy * cy, dx * dx + dy * dy);
-        dist_c[i % 4] += rc.sqrt();
-        dist_d[i % 4] += rd.sqrt();
-        let cm = monomials(cx, cy);
-        let g = [w, w * dx, w * dy, w * rd];
-        for (row, &a) in sums.iter_mut().zip(&g) {
-            for (s, &b) in row.iter_mut().zip(&cm) {
-                *s += a * b;
-            }
-        }
-    }
+    let (mut sums, dist_c, dist_d) = dispatch_wide!(homography_sums(
+            current: &[[f64; 2]],
+            desired: &[[f64; 2]],
+            weights: Option<&[f64]>,
+            mc: [f64; 2],
+            md: [f64; 2],
+        ) -> Sums<4>);
     let mean = |l: [f64; 4]| ((l[0] + l[1]) + (l[2] + l[3])) / n;
     let nc = Normalization::from_centroid(mc, mean(dist_c))?;
     let nd = Normalization::from_centroid(md, mean(dist_d))?;
@@ -150,6 +136,41 @@ fn homography_scatter(
         }
     }
     Some((Scatter9::from_upper(m), nc, nd))
+}
+
+/// The pass of [`homography_scatter`] after the centroids: `sums[g][b]` = Σ w·g·monomial_b(c)
+/// for g = 1, x_d, y_d, x_d² + y_d², and the lane sums of the distances to the centroids.
+type Sums<const G: usize> = ([[f64; 6]; G], [f64; 4], [f64; 4]);
+
+#[inline(always)]
+fn homography_sums(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+    mc: [f64; 2],
+    md: [f64; 2],
+) -> Sums<4> {
+    let mut sums = [[0.0; 6]; 4];
+    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
+    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+        let w = weights.map_or(1.0, |w| w[i]);
+        if !(w > 0.0) {
+            continue;
+        }
+        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
+        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
+        let (rc, rd) = (cx * cx + cy * cy, dx * dx + dy * dy);
+        dist_c[i % 4] += rc.sqrt();
+        dist_d[i % 4] += rd.sqrt();
+        let cm = monomials(cx, cy);
+        let g = [w, w * dx, w * dy, w * rd];
+        for (row, &a) in sums.iter_mut().zip(&g) {
+            for (s, &b) in row.iter_mut().zip(&cm) {
+                *s += a * b;
+            }
+        }
+    }
+    (sums, dist_c, dist_d)
 }
 
 /// Normalised 4-point homography on exactly four correspondences.

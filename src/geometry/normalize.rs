@@ -21,6 +21,29 @@ fn lane_sum(l: [f64; LANES]) -> f64 {
     (l[0] + l[1]) + (l[2] + l[3])
 }
 
+/// Σᵢ term(i) for i < n, componentwise, with term i added to lane i mod 4.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane l of component k: two indices, one loop
+fn lane_sums<const K: usize>(n: usize, term: impl Fn(usize) -> [f64; K]) -> [f64; K] {
+    let mut acc = [[0.0; LANES]; K];
+    let full = n - n % LANES;
+    for base in (0..full).step_by(LANES) {
+        for l in 0..LANES {
+            let t = term(base + l);
+            for k in 0..K {
+                acc[k][l] += t[k];
+            }
+        }
+    }
+    for i in full..n {
+        let t = term(i);
+        for k in 0..K {
+            acc[k][i % LANES] += t[k];
+        }
+    }
+    acc.map(lane_sum)
+}
+
 impl Normalization {
     /// The Hartley normalisation of `points` (optionally weighted); `None` when all points (with
     /// positive weight) coincide, or there are none: no scale can be defined.
@@ -32,35 +55,21 @@ impl Normalization {
         }
     }
 
-    /// The Hartley normalisation of the points with positive weight, each counted once: what
-    /// the weighted least-squares solvers use (weights set the residuals' importance, not the
-    /// conditioning).
-    pub fn hartley_support(points: &[[f64; 2]], weights: &[f64]) -> Option<Self> {
-        if weights.len() != points.len() {
-            return None;
-        }
-        Self::hartley_by(points, |i| if weights[i] > 0.0 { 1.0 } else { 0.0 })
-    }
-
     #[inline]
     fn hartley_by(points: &[[f64; 2]], weight: impl Fn(usize) -> f64) -> Option<Self> {
-        let (mut sw, mut sx, mut sy) = ([0.0; LANES], [0.0; LANES], [0.0; LANES]);
-        for (i, p) in points.iter().enumerate() {
-            let (l, w) = (i % LANES, weight(i));
-            sw[l] += w;
-            sx[l] += w * p[0];
-            sy[l] += w * p[1];
-        }
-        let sum_w = lane_sum(sw);
+        let [sum_w, sx, sy] = lane_sums(points.len(), |i| {
+            let (w, p) = (weight(i), points[i]);
+            [w, w * p[0], w * p[1]]
+        });
         if !(sum_w > 0.0) {
             return None;
         }
-        let (mx, my) = (lane_sum(sx) / sum_w, lane_sum(sy) / sum_w);
-        let mut sd = [0.0; LANES];
-        for (i, p) in points.iter().enumerate() {
-            sd[i % LANES] += weight(i) * ((p[0] - mx).powi(2) + (p[1] - my).powi(2)).sqrt();
-        }
-        Self::from_centroid([mx, my], lane_sum(sd) / sum_w)
+        let (mx, my) = (sx / sum_w, sy / sum_w);
+        let [sd] = lane_sums(points.len(), |i| {
+            let p = points[i];
+            [weight(i) * ((p[0] - mx).powi(2) + (p[1] - my).powi(2)).sqrt()]
+        });
+        Self::from_centroid([mx, my], sd / sum_w)
     }
 
     /// The normalisation with the given centroid and mean distance from it (for callers that
@@ -93,6 +102,32 @@ impl Normalization {
     }
 }
 
+/// Calls the `#[inline(always)]` function `$f` compiled for AVX2 when the CPU has it, plain
+/// otherwise. AVX2 without FMA: the same IEEE operations in the same order, only wider, so the
+/// results are bit-identical on every machine (Rust never contracts a·b + c on its own).
+macro_rules! dispatch_wide {
+    ($f:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn wide($($arg: $ty),*) -> $ret {
+                $f($($arg),*)
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                unsafe { wide($($arg),*) }
+            } else {
+                $f($($arg),*)
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            $f($($arg),*)
+        }
+    }};
+}
+pub(crate) use dispatch_wide;
+
 /// Symmetric monomials aᵢaₖ (i ≤ k) of a homogeneous point a = (x, y, 1): x², xy, x, y², y, 1.
 /// The scatter matrices of the linear solvers are sums of products of these, so the solvers
 /// accumulate 36 (F) or 24 (H) sums per point instead of the 45 of a 9×9 outer product.
@@ -115,17 +150,11 @@ pub(crate) fn support_centroids(
     desired: &[[f64; 2]],
     weights: Option<&[f64]>,
 ) -> Option<([f64; 2], [f64; 2], f64)> {
-    let mut acc = [[0.0; LANES]; 5];
-    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+    let [n, cx, cy, dx, dy] = lane_sums(current.len().min(desired.len()), |i| {
         let u = weights.map_or(1.0, |w| if w[i] > 0.0 { 1.0 } else { 0.0 });
-        let l = i % LANES;
-        acc[0][l] += u;
-        acc[1][l] += u * c[0];
-        acc[2][l] += u * c[1];
-        acc[3][l] += u * d[0];
-        acc[4][l] += u * d[1];
-    }
-    let [n, cx, cy, dx, dy] = acc.map(lane_sum);
+        let (c, d) = (current[i], desired[i]);
+        [u, u * c[0], u * c[1], u * d[0], u * d[1]]
+    });
     (n > 0.0).then(|| ([cx / n, cy / n], [dx / n, dy / n], n))
 }
 

@@ -10,9 +10,10 @@
 
 use nalgebra::{Matrix3, Vector3};
 
-use super::distances::{sampson_sq, transfer_error_sq};
-use super::fundamental::eight_point_weighted;
+use super::distances::{sampson_parts, transfer_error_sq};
+use super::fundamental::eight_point_prevalidated;
 use super::homography::dlt;
+use super::normalize::dispatch_wide;
 use super::scorer::ModelKind;
 
 /// Inlier mask at `threshold_px` in f64: Sampson distance for F, transfer error for H.
@@ -28,7 +29,11 @@ pub fn inlier_mask(
         .iter()
         .zip(desired)
         .map(|(&c, &d)| match kind {
-            ModelKind::Fundamental => sampson_sq(model, c, d) <= t2,
+            // e²/g ≤ t² without the division; g = 0 (no gradient) is never an inlier.
+            ModelKind::Fundamental => {
+                let (e, g) = sampson_parts(model, c, d);
+                g > 0.0 && e * e <= t2 * g
+            }
             ModelKind::Homography => transfer_error_sq(model, c, d) <= t2,
         })
         .collect()
@@ -48,53 +53,44 @@ pub fn irls(
 ) -> Vec<Matrix3<f64>> {
     let mut model = *start;
     let mut out = Vec::with_capacity(schedule.len());
-    let mut weights = vec![0.0; current.len()];
-    let (mut sel_c, mut sel_d, mut sel_w) = (Vec::new(), Vec::new(), Vec::new());
+    let n = current.len().min(desired.len());
+    let (current, desired) = (&current[..n], &desired[..n]);
+    let mut all_weights = vec![0.0; n];
+    let (mut sel_c, mut sel_d, mut sel_w) = (vec![[0.0; 2]; n], vec![[0.0; 2]; n], vec![0.0; n]);
     for &factor in schedule {
         let tau2 = (threshold_px * factor).powi(2);
-        for (i, w) in weights.iter_mut().enumerate() {
-            let (c, d) = (current[i], desired[i]);
-            let hc = Vector3::new(c[0], c[1], 1.0);
-            // (squared residual, squared-gradient normaliser) of point i.
-            let (r2, g) = match kind {
-                ModelKind::Fundamental => {
-                    let l = model * hc;
-                    let m = model.transpose() * Vector3::new(d[0], d[1], 1.0);
-                    let g = l[0] * l[0] + l[1] * l[1] + m[0] * m[0] + m[1] * m[1];
-                    let e = d[0] * l[0] + d[1] * l[1] + l[2];
-                    (if g > 0.0 { e * e / g } else { f64::INFINITY }, g)
-                }
-                ModelKind::Homography => {
-                    let wz = (model * hc)[2];
-                    (transfer_error_sq(&model, c, d), wz * wz)
-                }
-            };
-            *w = if r2 < tau2 && g > 0.0 {
-                let u = 1.0 - r2 / tau2;
-                u * u / g
-            } else {
-                0.0
-            };
-        }
+        let (model_ref, weights) = (&model, &mut all_weights[..]);
+        let max = dispatch_wide!(irls_weights(
+            kind: ModelKind,
+            model_ref: &Matrix3<f64>,
+            current: &[[f64; 2]],
+            desired: &[[f64; 2]],
+            tau2: f64,
+            weights: &mut [f64],
+        ) -> f64);
         // Scale weights to a unit maximum: the solvers see numbers near 1.
-        let max = weights.iter().copied().fold(0.0, f64::max);
         if !(max > 0.0 && max.is_finite()) {
             break;
         }
+        let inv_max = 1.0 / max;
         // Only the points with weight enter the solver (in index order, so the sums are the
-        // same as over all points with zeros): later rounds then cost O(inliers).
-        sel_c.clear();
-        sel_d.clear();
-        sel_w.clear();
-        for (i, &w) in weights.iter().enumerate() {
-            if w > 0.0 {
-                sel_c.push(current[i]);
-                sel_d.push(desired[i]);
-                sel_w.push(w / max);
-            }
+        // same as over all points with zeros): later rounds then cost O(inliers). Compacted
+        // without a branch: inlier or not is a coin flip to the branch predictor.
+        sel_c.resize(n, [0.0; 2]);
+        sel_d.resize(n, [0.0; 2]);
+        sel_w.resize(n, 0.0);
+        let mut k = 0;
+        for i in 0..n {
+            sel_c[k] = current[i];
+            sel_d[k] = desired[i];
+            sel_w[k] = weights[i] * inv_max;
+            k += usize::from(weights[i] > 0.0);
         }
+        sel_c.truncate(k);
+        sel_d.truncate(k);
+        sel_w.truncate(k);
         let next = match kind {
-            ModelKind::Fundamental => eight_point_weighted(&sel_c, &sel_d, Some(&sel_w)),
+            ModelKind::Fundamental => eight_point_prevalidated(&sel_c, &sel_d, Some(&sel_w)),
             ModelKind::Homography => dlt(&sel_c, &sel_d, Some(&sel_w)),
         };
         match next {
@@ -111,4 +107,51 @@ pub fn irls(
         }
     }
     out
+}
+
+/// IRLS weights under `model` into `weights`, and their maximum: (1 − r²/τ²)²/g for r² < τ²,
+/// else 0, with r² = e²/g (Sampson) for F and the squared transfer error (g = w²) for H. One
+/// division per point and no branch in the F loop, so it vectorises. Non-finite points and
+/// points without gradient get 0 (every comparison with NaN fails).
+#[inline(always)]
+fn irls_weights(
+    kind: ModelKind,
+    model: &Matrix3<f64>,
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    tau2: f64,
+    weights: &mut [f64],
+) -> f64 {
+    let inv_tau2 = 1.0 / tau2;
+    let mut max = 0.0f64;
+    let points = weights.iter_mut().zip(current.iter().zip(desired));
+    match kind {
+        ModelKind::Fundamental => {
+            for (w, (&c, &d)) in points {
+                let (e, g) = sampson_parts(model, c, d);
+                let inv_g = 1.0 / g;
+                let r2 = e * e * inv_g;
+                let u = 1.0 - r2 * inv_tau2;
+                let v = if g > 0.0 && r2 < tau2 {
+                    u * u * inv_g
+                } else {
+                    0.0
+                };
+                *w = v;
+                max = max.max(v);
+            }
+        }
+        ModelKind::Homography => {
+            for (w, (&c, &d)) in points {
+                let wz = (model * Vector3::new(c[0], c[1], 1.0))[2];
+                let g = wz * wz;
+                let r2 = transfer_error_sq(model, c, d);
+                let u = 1.0 - r2 * inv_tau2;
+                let v = if g > 0.0 && r2 < tau2 { u * u / g } else { 0.0 };
+                *w = v;
+                max = max.max(v);
+            }
+        }
+    }
+    max
 }
