@@ -114,7 +114,7 @@ fn epipolar_scatter(
             mc: [f64; 2],
             md: [f64; 2],
         ) -> Sums<6>);
-    let mean = |l: [f64; 4]| ((l[0] + l[1]) + (l[2] + l[3])) / n;
+    let mean = |sum: f64| sum / n;
     let nc = Normalization::from_centroid(mc, mean(dist_c))?;
     let nd = Normalization::from_centroid(md, mean(dist_d))?;
     let (sc, sd) = (nc.scale(), nd.scale());
@@ -137,10 +137,11 @@ fn epipolar_scatter(
     Some((Scatter9::from_upper(m), nc, nd))
 }
 
-/// The pass of [`epipolar_scatter`] after the centroids: the 6×6 monomial sums and the lane
-/// sums of the distances to the centroids.
-type Sums<const G: usize> = ([[f64; 6]; G], [f64; 4], [f64; 4]);
+/// The monomial sums and the sums of the distances to the centroids in both images.
+type Sums<const G: usize> = ([[f64; 6]; G], f64, f64);
 
+/// The pass of [`epipolar_scatter`] after the centroids: the 6×6 monomial sums and the sums of
+/// the distances to the centroids.
 #[inline(always)]
 fn epipolar_sums(
     current: &[[f64; 2]],
@@ -150,7 +151,7 @@ fn epipolar_sums(
     md: [f64; 2],
 ) -> Sums<6> {
     let mut sums = [[0.0; 6]; 6];
-    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
+    let (mut dist_c, mut dist_d) = (0.0, 0.0);
     for (i, (c, d)) in current.iter().zip(desired).enumerate() {
         let w = weights.map_or(1.0, |w| w[i]);
         if !(w > 0.0) {
@@ -158,8 +159,8 @@ fn epipolar_sums(
         }
         let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
         let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
-        dist_c[i % 4] += (cx * cx + cy * cy).sqrt();
-        dist_d[i % 4] += (dx * dx + dy * dy).sqrt();
+        dist_c += (cx * cx + cy * cy).sqrt();
+        dist_d += (dx * dx + dy * dy).sqrt();
         let cm = monomials(cx, cy);
         let dm = monomials(dx, dy).map(|m| w * m);
         for (row, &a) in sums.iter_mut().zip(&dm) {

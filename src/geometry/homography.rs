@@ -113,7 +113,7 @@ fn homography_scatter(
             mc: [f64; 2],
             md: [f64; 2],
         ) -> Sums<4>);
-    let mean = |l: [f64; 4]| ((l[0] + l[1]) + (l[2] + l[3])) / n;
+    let mean = |sum: f64| sum / n;
     let nc = Normalization::from_centroid(mc, mean(dist_c))?;
     let nd = Normalization::from_centroid(md, mean(dist_d))?;
     let (sc, sd) = (nc.scale(), nd.scale());
@@ -138,10 +138,11 @@ fn homography_scatter(
     Some((Scatter9::from_upper(m), nc, nd))
 }
 
-/// The pass of [`homography_scatter`] after the centroids: `sums[g][b]` = Σ w·g·monomial_b(c)
-/// for g = 1, x_d, y_d, x_d² + y_d², and the lane sums of the distances to the centroids.
-type Sums<const G: usize> = ([[f64; 6]; G], [f64; 4], [f64; 4]);
+/// The monomial sums and the sums of the distances to the centroids in both images.
+type Sums<const G: usize> = ([[f64; 6]; G], f64, f64);
 
+/// The pass of [`homography_scatter`] after the centroids: `sums[g][b]` = Σ w·g·monomial_b(c)
+/// for g = 1, x_d, y_d, x_d² + y_d², and the sums of the distances to the centroids.
 #[inline(always)]
 fn homography_sums(
     current: &[[f64; 2]],
@@ -151,7 +152,7 @@ fn homography_sums(
     md: [f64; 2],
 ) -> Sums<4> {
     let mut sums = [[0.0; 6]; 4];
-    let (mut dist_c, mut dist_d) = ([0.0; 4], [0.0; 4]);
+    let (mut dist_c, mut dist_d) = (0.0, 0.0);
     for (i, (c, d)) in current.iter().zip(desired).enumerate() {
         let w = weights.map_or(1.0, |w| w[i]);
         if !(w > 0.0) {
@@ -160,8 +161,8 @@ fn homography_sums(
         let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
         let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
         let (rc, rd) = (cx * cx + cy * cy, dx * dx + dy * dy);
-        dist_c[i % 4] += rc.sqrt();
-        dist_d[i % 4] += rd.sqrt();
+        dist_c += rc.sqrt();
+        dist_d += rd.sqrt();
         let cm = monomials(cx, cy);
         let g = [w, w * dx, w * dy, w * rd];
         for (row, &a) in sums.iter_mut().zip(&g) {
