@@ -240,8 +240,8 @@ fn dot9(a: &[f64; 9], b: &[f64; 9]) -> f64 {
 }
 
 /// Inverse-iteration sweeps before giving the problem to faer: a separated smallest eigenvalue
-/// converges to the rounding floor in 3–6 (at most 11 seen in RANSAC's refits); more means a
-/// small gap, which faer handles better.
+/// reaches the rounding floor in 3–6 (at most 11 seen in RANSAC's refits, none left to faer);
+/// more means a small gap, which faer handles better.
 const INVERSE_ITERATIONS: usize = 16;
 
 /// Smallest eigenvector of the symmetric positive semidefinite `m` by inverse iteration on the
@@ -273,7 +273,7 @@ fn smallest_eigenvector_certified(m: &[[f64; 9]; 9]) -> Option<[f64; 9]> {
     let (mut rho, mut res) = (0.0, f64::INFINITY);
     let floor = 1e-15 * trace;
     let mut converged = false;
-    for _ in 0..INVERSE_ITERATIONS {
+    for it in 0..INVERSE_ITERATIONS {
         cholesky_solve9(&l, &inv_diag, &mut x);
         let n = dot9(&x, &x).sqrt();
         if !(n > 0.0 && n.is_finite()) {
@@ -290,12 +290,18 @@ fn smallest_eigenvector_certified(m: &[[f64; 9]; 9]) -> Option<[f64; 9]> {
             rr += d * d;
         }
         let rr = rr.sqrt();
-        // Stop at the rounding floor, or when the residual stalls there.
-        let stalled = rr > 0.5 * res;
+        let rate = rr / res;
         rho = r;
         res = rr;
-        if rr <= floor || stalled {
+        // Done at the rounding floor, or once the residual stops shrinking close to it.
+        if rr <= floor || (rate > 0.5 && rr <= 16.0 * floor) {
             converged = true;
+            break;
+        }
+        // Stalled far above it, or too slow to get there in the sweeps left: a small gap,
+        // faer's case; give up now rather than after the last sweep.
+        let left = (INVERSE_ITERATIONS - it - 1) as i32;
+        if rate > 0.5 || rr * rate.powi(left) > floor {
             break;
         }
     }
