@@ -8,8 +8,10 @@
 
 use nalgebra::Matrix3;
 
-use super::linalg::{mat3_from_row_major, normalize_frobenius, null_space_9, svd3, Scatter9};
-use super::normalize::Normalization;
+use super::linalg::{
+    mat3_from_row_major, normalize_frobenius, null_space_9, rank2_truncation, Scatter9,
+};
+use super::normalize::{dispatch_wide, monomials, support_centroids, Normalization, DEGREE, PAIR};
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -22,15 +24,15 @@ pub fn epipolar_row(current: [f64; 2], desired: [f64; 2]) -> [f64; 9] {
     [xd * xc, xd * yc, xd, yd * xc, yd * yc, yd, xc, yc, 1.0]
 }
 
-/// The closest rank-2 matrix in Frobenius norm (third singular value set to zero), by faer's
-/// SVD. `None` for non-finite input or a matrix of rank < 2.
+/// The closest rank-2 matrix in Frobenius norm (third singular value set to zero), unit
+/// Frobenius norm, by a Jacobi SVD accurate near a zero singular value (see `linalg`). `None`
+/// for non-finite input or a matrix of rank < 2.
 pub fn enforce_rank2(f: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-    let (u, mut s, v) = svd3(f)?;
+    let (r, s) = rank2_truncation(f)?;
     if !(s[1] > 1e-12 * s[0]) {
         return None;
     }
-    s[2] = 0.0;
-    normalize_frobenius(&(u * Matrix3::from_diagonal(&s) * v.transpose()))
+    normalize_frobenius(&r)
 }
 
 fn check_pair(current: &[[f64; 2]], desired: &[[f64; 2]], needed: usize) -> Result<()> {
@@ -65,32 +67,109 @@ pub fn eight_point_weighted(
                 "weights must be finite, non-negative, one per correspondence".into(),
             ));
         }
-        let used = w.iter().filter(|&&v| v > 0.0).count();
-        if used < 8 {
-            return Err(Error::TooFewCorrespondences {
-                needed: 8,
-                got: used,
-            });
-        }
+    }
+    eight_point_prevalidated(current, desired, weights)
+}
+
+/// [`eight_point_weighted`] for input already known to be valid (finite points, equal
+/// lengths, finite non-negative weights), e.g. IRLS's selection: skips those passes.
+pub(crate) fn eight_point_prevalidated(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+) -> Result<Matrix3<f64>> {
+    let used = weights.map_or(current.len(), |w| w.iter().filter(|&&v| v > 0.0).count());
+    if used < 8 {
+        return Err(Error::TooFewCorrespondences {
+            needed: 8,
+            got: used,
+        });
     }
     let degenerate = || Error::Degenerate("the correspondences do not determine F".into());
-    // Normalise over the points used, unweighted: weights change the residuals' importance,
-    // not the conditioning (a weighted centroid lets a few heavy points set the scale).
-    let support: Option<Vec<f64>> =
-        weights.map(|w| w.iter().map(|&v| if v > 0.0 { 1.0 } else { 0.0 }).collect());
-    let nc = Normalization::hartley(current, support.as_deref()).ok_or_else(degenerate)?;
-    let nd = Normalization::hartley(desired, support.as_deref()).ok_or_else(degenerate)?;
-    let mut scatter = Scatter9::default();
-    for i in 0..current.len() {
-        let w = weights.map_or(1.0, |w| w[i]);
-        if w > 0.0 {
-            scatter.add(&epipolar_row(nc.apply(current[i]), nd.apply(desired[i])), w);
-        }
-    }
+    let (scatter, nc, nd) = epipolar_scatter(current, desired, weights).ok_or_else(degenerate)?;
     let v = scatter.smallest_eigenvector().ok_or_else(degenerate)?;
     let f_norm = enforce_rank2(&mat3_from_row_major(&v)).ok_or_else(degenerate)?;
     let f = nd.transform.transpose() * f_norm * nc.transform;
     normalize_frobenius(&f).ok_or_else(degenerate)
+}
+
+/// Σ wᵢ rᵢrᵢᵀ over the rows [`epipolar_row`] of the Hartley-normalised points with positive
+/// weight, and the two normalisations; `None` when either point set has no scale.
+///
+/// The normalisation is over the points used, unweighted: weights change the residuals'
+/// importance, not the conditioning (a weighted centroid lets a few heavy points set the
+/// scale). One pass after the centroids does both the mean distances and the sums: rᵢ is
+/// x_d ⊗ x_c, so rᵢrᵢᵀ = (x_d x_dᵀ) ⊗ (x_c x_cᵀ) has 36 distinct entries, products of the
+/// monomials of the centred points; normalising afterwards scales each by powers of the scales.
+fn epipolar_scatter(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+) -> Option<(Scatter9, Normalization, Normalization)> {
+    let (mc, md, n) = support_centroids(current, desired, weights)?;
+    let (mut sums, dist_c, dist_d) = dispatch_wide!(epipolar_sums(
+            current: &[[f64; 2]],
+            desired: &[[f64; 2]],
+            weights: Option<&[f64]>,
+            mc: [f64; 2],
+            md: [f64; 2],
+        ) -> Sums<6>);
+    let mean = |sum: f64| sum / n;
+    let nc = Normalization::from_centroid(mc, mean(dist_c))?;
+    let nd = Normalization::from_centroid(md, mean(dist_d))?;
+    let (sc, sd) = (nc.scale(), nd.scale());
+    let (pc, pd) = ([1.0, sc, sc * sc], [1.0, sd, sd * sd]);
+    for (a, row) in sums.iter_mut().enumerate() {
+        for (b, s) in row.iter_mut().enumerate() {
+            *s *= pd[DEGREE[a]] * pc[DEGREE[b]];
+        }
+    }
+    let mut m = [[0.0; 9]; 9];
+    for i in 0..3 {
+        for j in 0..3 {
+            for k in 0..3 {
+                for l in 0..3 {
+                    m[3 * i + j][3 * k + l] = sums[PAIR[i][k]][PAIR[j][l]];
+                }
+            }
+        }
+    }
+    Some((Scatter9::from_upper(m), nc, nd))
+}
+
+/// The monomial sums and the sums of the distances to the centroids in both images.
+type Sums<const G: usize> = ([[f64; 6]; G], f64, f64);
+
+/// The pass of [`epipolar_scatter`] after the centroids: the 6×6 monomial sums and the sums of
+/// the distances to the centroids.
+#[inline(always)]
+fn epipolar_sums(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+    mc: [f64; 2],
+    md: [f64; 2],
+) -> Sums<6> {
+    let mut sums = [[0.0; 6]; 6];
+    let (mut dist_c, mut dist_d) = (0.0, 0.0);
+    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+        let w = weights.map_or(1.0, |w| w[i]);
+        if !(w > 0.0) {
+            continue;
+        }
+        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
+        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
+        dist_c += (cx * cx + cy * cy).sqrt();
+        dist_d += (dx * dx + dy * dy).sqrt();
+        let cm = monomials(cx, cy);
+        let dm = monomials(dx, dy).map(|m| w * m);
+        for (row, &a) in sums.iter_mut().zip(&dm) {
+            for (s, &b) in row.iter_mut().zip(&cm) {
+                *s += a * b;
+            }
+        }
+    }
+    (sums, dist_c, dist_d)
 }
 
 /// 7-point algorithm on exactly seven correspondences, in the coordinates given (the caller
@@ -102,11 +181,11 @@ pub fn seven_point_raw(current: &[[f64; 2]; 7], desired: &[[f64; 2]; 7]) -> Vec<
     for i in 0..7 {
         rows[i] = epipolar_row(current[i], desired[i]);
     }
-    let Some(ns) = null_space_9(&rows) else {
+    let Some([n1, n2]) = null_space_9::<7, 2>(&rows) else {
         return Vec::new();
     };
-    let f1 = mat3_from_row_major(&ns[0]);
-    let f2 = mat3_from_row_major(&ns[1]);
+    let f1 = mat3_from_row_major(&n1);
+    let f2 = mat3_from_row_major(&n2);
     let d = f1 - f2;
     // det(F2 + x·D) is a cubic in x: four samples determine it exactly.
     let p = |x: f64| (f2 + d * x).determinant();
@@ -117,7 +196,8 @@ pub fn seven_point_raw(current: &[[f64; 2]; 7], desired: &[[f64; 2]; 7]) -> Vec<
     let c3 = (p2 - 4.0 * c2 - c0 - 2.0 * odd) / 6.0;
     let c1 = odd - c3;
     let mut out = Vec::with_capacity(3);
-    for x in solve_cubic(c3, c2, c1, c0) {
+    let (roots, count) = cubic_roots(c3, c2, c1, c0);
+    for &x in &roots[..count] {
         if let Some(f) = normalize_frobenius(&(f2 + d * x)) {
             out.push(f);
         }
@@ -152,12 +232,34 @@ pub fn seven_point(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Result<Vec<Mat
 /// Real roots of c3·x³ + c2·x² + c1·x + c0, polished by Newton steps. Degrades to the quadratic
 /// or linear case when leading coefficients vanish.
 pub fn solve_cubic(c3: f64, c2: f64, c1: f64, c0: f64) -> Vec<f64> {
+    let (roots, count) = cubic_roots(c3, c2, c1, c0);
+    roots[..count].to_vec()
+}
+
+/// Up to three roots, on the stack.
+#[derive(Default)]
+struct Roots {
+    x: [f64; 3],
+    len: usize,
+}
+
+impl Roots {
+    fn push(&mut self, v: f64) {
+        if self.len < 3 {
+            self.x[self.len] = v;
+            self.len += 1;
+        }
+    }
+}
+
+/// [`solve_cubic`] without the allocation: the roots and how many there are.
+fn cubic_roots(c3: f64, c2: f64, c1: f64, c0: f64) -> ([f64; 3], usize) {
     let scale = c3.abs().max(c2.abs()).max(c1.abs()).max(c0.abs());
     if !(scale > 0.0) || !scale.is_finite() {
-        return Vec::new();
+        return ([0.0; 3], 0);
     }
     let (c3, c2, c1, c0) = (c3 / scale, c2 / scale, c1 / scale, c0 / scale);
-    let mut roots = Vec::with_capacity(3);
+    let mut roots = Roots::default();
     if c3.abs() < 1e-12 {
         if c2.abs() < 1e-12 {
             if c1.abs() > 1e-12 {
@@ -196,20 +298,25 @@ pub fn solve_cubic(c3: f64, c2: f64, c1: f64, c0: f64) -> Vec<f64> {
             }
         }
     }
-    for x in roots.iter_mut() {
+    let mut out = ([0.0; 3], 0);
+    for &r in &roots.x[..roots.len] {
+        let mut x = r;
         for _ in 0..2 {
-            let f = ((c3 * *x + c2) * *x + c1) * *x + c0;
-            let df = (3.0 * c3 * *x + 2.0 * c2) * *x + c1;
+            let f = ((c3 * x + c2) * x + c1) * x + c0;
+            let df = (3.0 * c3 * x + 2.0 * c2) * x + c1;
             if df != 0.0 {
                 let step = f / df;
                 if step.is_finite() {
-                    *x -= step;
+                    x -= step;
                 }
             }
         }
+        if x.is_finite() {
+            out.0[out.1] = x;
+            out.1 += 1;
+        }
     }
-    roots.retain(|x| x.is_finite());
-    roots
+    out
 }
 
 #[cfg(test)]
@@ -230,5 +337,49 @@ mod tests {
         assert!((r[0] - 1.0).abs() < 1e-12);
         let r = solve_cubic(0.0, 1.0, -3.0, 2.0); // quadratic: 1, 2
         assert_eq!(r.len(), 2);
+    }
+
+    #[test]
+    fn wide_and_plain_scatter_sums_are_bit_identical() {
+        let mut rng = crate::geometry::rng::CounterRng::new(4, 4);
+        let pts = |rng: &mut crate::geometry::rng::CounterRng| -> Vec<[f64; 2]> {
+            (0..203)
+                .map(|_| [640.0 * rng.unit_f64(), 480.0 * rng.unit_f64()])
+                .collect()
+        };
+        let (current, desired) = (pts(&mut rng), pts(&mut rng));
+        let w: Vec<f64> = (0..203)
+            .map(|i| if i % 5 == 0 { 0.0 } else { rng.unit_f64() })
+            .collect();
+        let weights = Some(&w[..]);
+        let (mc, md, _) = support_centroids(&current, &desired, weights).unwrap();
+        let plain = epipolar_sums(&current, &desired, weights, mc, md);
+        let (current, desired) = (&current[..], &desired[..]);
+        let wide = dispatch_wide!(epipolar_sums(
+            current: &[[f64; 2]],
+            desired: &[[f64; 2]],
+            weights: Option<&[f64]>,
+            mc: [f64; 2],
+            md: [f64; 2],
+        ) -> Sums<6>);
+        assert_eq!(plain, wide);
+        // And the scatter agrees with the plain 9×9 outer products of the normalised rows.
+        let (scatter, nc, nd) = epipolar_scatter(current, desired, weights).unwrap();
+        let mut reference = Scatter9::default();
+        for i in 0..current.len() {
+            if w[i] > 0.0 {
+                reference.add(
+                    &epipolar_row(nc.apply(current[i]), nd.apply(desired[i])),
+                    w[i],
+                );
+            }
+        }
+        let (a, b) = (
+            scatter.smallest_eigenvector(),
+            reference.smallest_eigenvector(),
+        );
+        let (a, b) = (a.unwrap(), b.unwrap());
+        let d: f64 = a.iter().zip(&b).map(|(x, y)| (x - y).powi(2)).sum();
+        assert!(d.sqrt() < 1e-12, "{}", d.sqrt());
     }
 }

@@ -12,31 +12,73 @@ pub struct Normalization {
     pub inverse: Matrix3<f64>,
 }
 
+/// Independent partial sums per lane: breaks the add-latency chain and lets the compiler use
+/// vector instructions; the lanes are combined in a fixed order (deterministic).
+const LANES: usize = 4;
+
+#[inline]
+fn lane_sum(l: [f64; LANES]) -> f64 {
+    (l[0] + l[1]) + (l[2] + l[3])
+}
+
+/// Σᵢ term(i) for i < n, componentwise, with term i added to lane i mod 4.
+#[inline(always)]
+#[allow(clippy::needless_range_loop)] // lane l of component k: two indices, one loop
+fn lane_sums<const K: usize>(n: usize, term: impl Fn(usize) -> [f64; K]) -> [f64; K] {
+    let mut acc = [[0.0; LANES]; K];
+    let full = n - n % LANES;
+    for base in (0..full).step_by(LANES) {
+        for l in 0..LANES {
+            let t = term(base + l);
+            for k in 0..K {
+                acc[k][l] += t[k];
+            }
+        }
+    }
+    for i in full..n {
+        let t = term(i);
+        for k in 0..K {
+            acc[k][i % LANES] += t[k];
+        }
+    }
+    acc.map(lane_sum)
+}
+
 impl Normalization {
     /// The Hartley normalisation of `points` (optionally weighted); `None` when all points (with
     /// positive weight) coincide, or there are none: no scale can be defined.
     pub fn hartley(points: &[[f64; 2]], weights: Option<&[f64]>) -> Option<Self> {
-        let weight = |i: usize| weights.map_or(1.0, |w| w[i]);
-        let mut sum_w = 0.0;
-        let (mut mx, mut my) = (0.0, 0.0);
-        for (i, p) in points.iter().enumerate() {
-            let w = weight(i);
-            sum_w += w;
-            mx += w * p[0];
-            my += w * p[1];
+        match weights {
+            None => Self::hartley_by(points, |_| 1.0),
+            Some(w) if w.len() == points.len() => Self::hartley_by(points, |i| w[i]),
+            Some(_) => None,
         }
+    }
+
+    #[inline]
+    fn hartley_by(points: &[[f64; 2]], weight: impl Fn(usize) -> f64) -> Option<Self> {
+        let [sum_w, sx, sy] = lane_sums(points.len(), |i| {
+            let (w, p) = (weight(i), points[i]);
+            [w, w * p[0], w * p[1]]
+        });
         if !(sum_w > 0.0) {
             return None;
         }
-        mx /= sum_w;
-        my /= sum_w;
-        let mut mean_dist = 0.0;
-        for (i, p) in points.iter().enumerate() {
-            mean_dist += weight(i) * ((p[0] - mx).powi(2) + (p[1] - my).powi(2)).sqrt();
-        }
-        mean_dist /= sum_w;
+        let (mx, my) = (sx / sum_w, sy / sum_w);
+        let [sd] = lane_sums(points.len(), |i| {
+            let p = points[i];
+            [weight(i) * ((p[0] - mx).powi(2) + (p[1] - my).powi(2)).sqrt()]
+        });
+        Self::from_centroid([mx, my], sd / sum_w)
+    }
+
+    /// The normalisation with the given centroid and mean distance from it (for callers that
+    /// fuse those sums with their own pass over the points); `None` when the mean distance is
+    /// negligible against the centroid or not finite.
+    pub fn from_centroid(centroid: [f64; 2], mean_dist: f64) -> Option<Self> {
+        let [mx, my] = centroid;
         let scale_ref = mx.abs().max(my.abs()).max(1.0);
-        if !(mean_dist > 1e-12 * scale_ref) || !mean_dist.is_finite() {
+        if !(mean_dist > 1e-12 * scale_ref) || !mean_dist.is_finite() || !scale_ref.is_finite() {
             return None;
         }
         let s = std::f64::consts::SQRT_2 / mean_dist;
@@ -46,12 +88,74 @@ impl Normalization {
         })
     }
 
+    /// The scale factor s of `T` (normalised = s·(x − centroid)).
+    #[inline]
+    pub fn scale(&self) -> f64 {
+        self.transform[(0, 0)]
+    }
+
     /// The normalised image of one point.
     #[inline]
     pub fn apply(&self, p: [f64; 2]) -> [f64; 2] {
         let t = &self.transform;
         [t[(0, 0)] * p[0] + t[(0, 2)], t[(1, 1)] * p[1] + t[(1, 2)]]
     }
+}
+
+/// Calls the `#[inline(always)]` function `$f` compiled for AVX2 when the CPU has it, plain
+/// otherwise. AVX2 without FMA: the same IEEE operations in the same order, only wider, so the
+/// results are bit-identical on every machine (Rust never contracts a·b + c on its own).
+macro_rules! dispatch_wide {
+    ($f:ident($($arg:ident: $ty:ty),* $(,)?) -> $ret:ty) => {{
+        #[cfg(target_arch = "x86_64")]
+        {
+            #[target_feature(enable = "avx2")]
+            fn wide($($arg: $ty),*) -> $ret {
+                $f($($arg),*)
+            }
+            if std::arch::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2 (checked just above).
+                unsafe { wide($($arg),*) }
+            } else {
+                $f($($arg),*)
+            }
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            $f($($arg),*)
+        }
+    }};
+}
+pub(crate) use dispatch_wide;
+
+/// Symmetric monomials aᵢaₖ (i ≤ k) of a homogeneous point a = (x, y, 1): x², xy, x, y², y, 1.
+/// The scatter matrices of the linear solvers are sums of products of these, so the solvers
+/// accumulate 36 (F) or 24 (H) sums per point instead of the 45 of a 9×9 outer product.
+#[inline]
+pub(crate) fn monomials(x: f64, y: f64) -> [f64; 6] {
+    [x * x, x * y, x, y * y, y, 1.0]
+}
+
+/// Index into [`monomials`] of aᵢaₖ.
+pub(crate) const PAIR: [[usize; 3]; 3] = [[0, 1, 2], [1, 3, 4], [2, 4, 5]];
+
+/// Degree in (x, y) of each of [`monomials`]: under x → s·x it scales by s^degree.
+pub(crate) const DEGREE: [usize; 6] = [2, 2, 1, 2, 1, 0];
+
+/// Centroids of the used points (positive weight, or all without weights) in both images and
+/// how many there are; the first pass of the solvers' fused normalisation. `None` when no
+/// point is used.
+pub(crate) fn support_centroids(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+) -> Option<([f64; 2], [f64; 2], f64)> {
+    let [n, cx, cy, dx, dy] = lane_sums(current.len().min(desired.len()), |i| {
+        let u = weights.map_or(1.0, |w| if w[i] > 0.0 { 1.0 } else { 0.0 });
+        let (c, d) = (current[i], desired[i]);
+        [u, u * c[0], u * c[1], u * d[0], u * d[1]]
+    });
+    (n > 0.0).then(|| ([cx / n, cy / n], [dx / n, dy / n], n))
 }
 
 #[cfg(test)]
