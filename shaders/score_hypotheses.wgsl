@@ -4,7 +4,7 @@
 //
 // Semantics are those of `geometry::scorer` (its module docs): centred f32 correspondences,
 // models normalised and rounded to f32 on the host, quantised MSAC cost 0..=256 per point.
-// With `blocks` > 0 it also counts the inliers of each block of 64 correspondences (the blocks
+// With `blocks` > 0 it also counts the inliers of each block of `block_len` correspondences (the blocks
 // of the early-rejection test, which the host applies) into `counts[h * blocks + b]`.
 
 struct Params {
@@ -14,7 +14,7 @@ struct Params {
     t2: f32,           // threshold², px²
     zero: u32,         // always 0; see `exact`
     blocks: u32,       // blocks to count inliers in (0: none)
-    _pad1: u32,
+    block_len: u32,    // correspondences per block (`REJECTION_BLOCK` on the host)
     _pad2: u32,
 }
 
@@ -24,7 +24,6 @@ struct Params {
 @group(0) @binding(3) var<uniform> params: Params;
 @group(0) @binding(4) var<storage, read_write> counts: array<atomic<u32>>;
 
-const BLOCK: u32 = 64u;
 
 const OUTLIER_COST: u32 = 256u;
 const WG: u32 = 256u;
@@ -98,7 +97,7 @@ fn main(
         if (valid && e2 <= tg) {
             cost += quantised_inlier_cost(e2, tg);
             inliers += 1u;
-            let b = j / BLOCK;
+            let b = j / params.block_len;
             if (b < params.blocks && h < params.num_models) {
                 atomicAdd(&counts[h * params.blocks + b], 1u);
             }

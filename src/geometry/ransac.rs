@@ -351,16 +351,18 @@ impl Fit<'_> {
             }
         };
         // A selection block is too little work to fork for; a GPU batch is not.
-        let per_sample: Vec<Vec<Hypothesis>> =
-            if count >= PARALLEL_SAMPLES && rayon::current_num_threads() > 1 {
-                (start..start + count)
-                    .into_par_iter()
-                    .map(one_sample)
-                    .collect()
-            } else {
-                (start..start + count).map(one_sample).collect()
-            };
-        per_sample.into_iter().flatten().collect()
+        if count >= PARALLEL_SAMPLES && rayon::current_num_threads() > 1 {
+            let per_sample: Vec<Vec<Hypothesis>> = (start..start + count)
+                .into_par_iter()
+                .map(one_sample)
+                .collect();
+            return per_sample.into_iter().flatten().collect();
+        }
+        let mut out = Vec::with_capacity(count * 3);
+        for index in start..start + count {
+            out.extend(one_sample(index));
+        }
+        out
     }
 
     /// The hypotheses of samples `start..end` (one selection block) with their scores under

@@ -114,7 +114,7 @@ pub struct HypothesisScore {
 pub const REJECTED: u64 = u64::MAX;
 
 /// Correspondences per block of the early-rejection test.
-pub const REJECTION_BLOCK: usize = 64;
+pub const REJECTION_BLOCK: usize = 32;
 
 /// The early-rejection test of the module docs: entry k is the fewest inliers among the first
 /// `(k + 1) · REJECTION_BLOCK` prepared correspondences that keep a hypothesis. Empty: no test.

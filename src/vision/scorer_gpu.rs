@@ -35,7 +35,8 @@ struct Params {
     zero: u32,
     /// Blocks of the early-rejection test to count inliers in (0: none).
     blocks: u32,
-    _pad: [u32; 2],
+    block_len: u32,
+    _pad: u32,
 }
 
 /// Scores hypotheses on the GPU. Buffers are allocated once per scorer (the points buffer
@@ -118,7 +119,8 @@ impl GpuScorer {
                 t2: threshold_sq_f32(threshold_px),
                 zero: 0,
                 blocks: blocks as u32,
-                _pad: [0; 2],
+                block_len: REJECTION_BLOCK as u32,
+                _pad: 0,
             };
             self.ctx
                 .queue
