@@ -187,11 +187,18 @@ struct Candidate {
     score: HypothesisScore,
 }
 
-/// A hypothesis with the sample it came from (for DEGENSAC) and its sample index.
+/// A hypothesis and the index of its sample (which [`minimal_sample`] recomputes for DEGENSAC).
 struct Hypothesis {
     model: Matrix3<f64>,
-    sample: [usize; 7],
     index: usize,
+}
+
+/// The minimal sample of hypothesis `index`: a function of (seed, index) alone.
+fn minimal_sample(seed: u64, index: usize, kind: ModelKind, n: usize) -> [usize; 7] {
+    let mut rng = CounterRng::new(seed, index as u64);
+    let mut sample = [0usize; 7];
+    rng.distinct(n, &mut sample[..kind.sample_size()]);
+    sample
 }
 
 /// A hypothesis scored ahead of its block, with its per-block inlier counts.
@@ -314,39 +321,28 @@ impl Fit<'_> {
         let kind = self.kind;
         let (nc, nd) = (&self.nc, &self.nd);
         let (pc, pd) = (&self.norm_current, &self.norm_desired);
-        let one_sample = |index: usize| -> Vec<Hypothesis> {
-            let mut rng = CounterRng::new(seed, index as u64);
-            let mut sample = [0usize; 7];
-            let s = kind.sample_size();
-            rng.distinct(n, &mut sample[..s]);
+        let one_sample = |index: usize, out: &mut Vec<Hypothesis>| {
+            let sample = minimal_sample(seed, index, kind, n);
             match kind {
                 ModelKind::Fundamental => {
                     let c: [[f64; 2]; 7] = std::array::from_fn(|k| pc[sample[k]]);
                     let d: [[f64; 2]; 7] = std::array::from_fn(|k| pd[sample[k]]);
-                    seven_point_raw(&c, &d)
-                        .into_iter()
-                        .filter_map(|f| {
+                    for f in seven_point_raw(&c, &d) {
+                        if let Some(model) =
                             normalize_frobenius(&(nd.transform.transpose() * f * nc.transform))
-                        })
-                        .map(|model| Hypothesis {
-                            model,
-                            sample,
-                            index,
-                        })
-                        .collect()
+                        {
+                            out.push(Hypothesis { model, index });
+                        }
+                    }
                 }
                 ModelKind::Homography => {
                     let c: [[f64; 2]; 4] = std::array::from_fn(|k| pc[sample[k]]);
                     let d: [[f64; 2]; 4] = std::array::from_fn(|k| pd[sample[k]]);
-                    four_point_raw(&c, &d)
+                    if let Some(model) = four_point_raw(&c, &d)
                         .and_then(|h| normalize_frobenius(&(nd.inverse * h * nc.transform)))
-                        .map(|model| Hypothesis {
-                            model,
-                            sample,
-                            index,
-                        })
-                        .into_iter()
-                        .collect()
+                    {
+                        out.push(Hypothesis { model, index });
+                    }
                 }
             }
         };
@@ -354,13 +350,17 @@ impl Fit<'_> {
         if count >= PARALLEL_SAMPLES && rayon::current_num_threads() > 1 {
             let per_sample: Vec<Vec<Hypothesis>> = (start..start + count)
                 .into_par_iter()
-                .map(one_sample)
+                .map(|index| {
+                    let mut out = Vec::with_capacity(3);
+                    one_sample(index, &mut out);
+                    out
+                })
                 .collect();
             return per_sample.into_iter().flatten().collect();
         }
         let mut out = Vec::with_capacity(count * 3);
         for index in start..start + count {
-            out.extend(one_sample(index));
+            one_sample(index, &mut out);
         }
         out
     }
@@ -740,7 +740,8 @@ pub fn estimate(
         };
         if kind == ModelKind::Fundamental && config.degensac {
             let t = Instant::now();
-            let found = fit.degensac(&hyp.model, &hyp.sample, hyp.index)?;
+            let sample = minimal_sample(config.seed, hyp.index, kind, n);
+            let found = fit.degensac(&hyp.model, &sample, hyp.index)?;
             fit.timings.degeneracy_ms += ms(t);
             if let Some(d) = found {
                 if d.score.cost < cand.score.cost {
