@@ -39,33 +39,45 @@ impl Default for RefineConfig {
     }
 }
 
-/// Bilinear sample at (x, y); `None` outside the image (with a one-pixel margin).
-fn sample(image: &GrayImage, x: f64, y: f64) -> Option<f64> {
+/// The zero-mean bilinear samples of the (2r+1)² grid centred on `centre`, row-major, into
+/// `out`; `false` if any sample falls outside the image (with a one-pixel margin). The grid is
+/// a whole-pixel translate of one sub-pixel position, so all samples share the same four
+/// weights: they are computed once and the pixels read straight from the buffer.
+fn patch(image: &GrayImage, centre: [f64; 2], r: i32, out: &mut Vec<f64>) -> bool {
     let (w, h) = (image.width() as f64, image.height() as f64);
-    if !(x >= 0.0 && y >= 0.0 && x < w - 1.0 && y < h - 1.0) {
-        return None;
+    let (left, top) = (centre[0] - r as f64, centre[1] - r as f64);
+    let (right, bottom) = (centre[0] + r as f64, centre[1] + r as f64);
+    if !(left >= 0.0 && top >= 0.0 && right < w - 1.0 && bottom < h - 1.0) {
+        return false;
     }
-    let (x0, y0) = (x.floor(), y.floor());
-    let (fx, fy) = (x - x0, y - y0);
-    let (xi, yi) = (x0 as u32, y0 as u32);
-    let p = |dx: u32, dy: u32| image.get_pixel(xi + dx, yi + dy)[0] as f64;
-    Some(
-        (1.0 - fy) * ((1.0 - fx) * p(0, 0) + fx * p(1, 0))
-            + fy * ((1.0 - fx) * p(0, 1) + fx * p(1, 1)),
-    )
-}
-
-/// A zero-mean patch of `image` centred on `centre`, row-major; `None` if any sample falls outside.
-fn patch(image: &GrayImage, centre: [f64; 2], r: i32) -> Option<Vec<f64>> {
-    let mut values = Vec::with_capacity(((2 * r + 1) * (2 * r + 1)) as usize);
-    for dy in -r..=r {
-        for dx in -r..=r {
-            values.push(sample(image, centre[0] + dx as f64, centre[1] + dy as f64)?);
+    let (x0, y0) = (left.floor(), top.floor());
+    let (fx, fy) = (left - x0, top - y0);
+    let (w00, w10) = ((1.0 - fy) * (1.0 - fx), (1.0 - fy) * fx);
+    let (w01, w11) = (fy * (1.0 - fx), fy * fx);
+    let stride = image.width() as usize;
+    let raw = image.as_raw();
+    let side = (2 * r + 1) as usize;
+    let (x0, y0) = (x0 as usize, y0 as usize);
+    out.clear();
+    let mut sum = 0.0;
+    for j in 0..side {
+        let row = (y0 + j) * stride + x0;
+        let (above, below) = (
+            &raw[row..row + side + 1],
+            &raw[row + stride..row + stride + side + 1],
+        );
+        for i in 0..side {
+            let v = w00 * above[i] as f64
+                + w10 * above[i + 1] as f64
+                + w01 * below[i] as f64
+                + w11 * below[i + 1] as f64;
+            sum += v;
+            out.push(v);
         }
     }
-    let mean = values.iter().sum::<f64>() / values.len() as f64;
-    values.iter_mut().for_each(|v| *v -= mean);
-    Some(values)
+    let mean = sum / out.len() as f64;
+    out.iter_mut().for_each(|v| *v -= mean);
+    true
 }
 
 /// The refined desired position for a match, or `None` when the refinement is not well posed
@@ -81,7 +93,10 @@ pub fn refine_position(
     let r = config.half_size as i32;
     // Template: the current patch, one pixel larger for central-difference gradients.
     let side = (2 * r + 1) as usize;
-    let big = patch(current, current_position, r + 1)?;
+    let mut big = Vec::with_capacity((side + 2) * (side + 2));
+    if !patch(current, current_position, r + 1, &mut big) {
+        return None;
+    }
     let big_side = side + 2;
     let at = |x: usize, y: usize| big[y * big_side + x];
     let mut template = Vec::with_capacity(side * side);
@@ -108,8 +123,11 @@ pub fn refine_position(
     let template_mean = template.iter().sum::<f64>() / n;
     let mut position = desired_position;
     let max_shift = config.max_shift_level_px * level_scale.max(1.0);
+    let mut warped = Vec::with_capacity(side * side);
     for _ in 0..config.max_iterations {
-        let warped = patch(desired, position, r)?;
+        if !patch(desired, position, r, &mut warped) {
+            return None;
+        }
         let (mut bx, mut by) = (0.0, 0.0);
         for ((w, t), g) in warped.iter().zip(&template).zip(&gradients) {
             let e = w - (t - template_mean);
