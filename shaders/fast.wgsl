@@ -1,7 +1,12 @@
 // FAST-9 corners on every pyramid level (semantics documented in src/vision/corners.rs):
 // `fast_score` writes the thresholded score map (0 within EDGE of a border), `suppress` keeps
-// 3x3 maxima (ties to the lowest row-major index) and packs the score with the sub-pixel offset
-// of a parabola through 1-2-1 weighted raw scores: score | (sub_x+128) << 8 | (sub_y+128) << 17.
+// the score of 3x3 maxima (ties to the lowest row-major index), 0 elsewhere, and after
+// selection `refine_keypoints` sets each keypoint's sub-pixel offset from a parabola through
+// 1-2-1 weighted raw scores.
+//
+// lavapipe runs invocations 8 to a SIMD batch and executes both sides of a branch under a
+// mask, so code behind a rarely true condition costs as if always true: keep per-pixel kernels
+// short and straight, and run rare work where every lane has some.
 
 const EDGE: u32 = 19u;
 
@@ -9,6 +14,17 @@ struct Level {
     width: u32,
     height: u32,
     offset: u32,
+    pad: u32,
+}
+
+struct Keypoint {
+    x: u32,
+    y: u32,
+    level: u32,
+    score: u32,
+    sub_x: i32,
+    sub_y: i32,
+    angle_bin: u32,
     pad: u32,
 }
 
@@ -28,6 +44,8 @@ struct Params {
 @group(0) @binding(2) var<uniform> params: Params;
 @group(0) @binding(3) var<storage, read_write> scores: array<u32>;
 @group(0) @binding(4) var<storage, read_write> suppressed: array<u32>;
+@group(0) @binding(5) var<storage, read_write> keypoints: array<Keypoint>;
+@group(0) @binding(6) var<storage, read> count: array<u32>;
 
 fn px(i: i32) -> i32 {
     return i32(raw[u32(i)]);
@@ -56,20 +74,52 @@ fn ring(i: i32, w: i32) -> array<i32, 16> {
     return d;
 }
 
-fn arc_score(d_in: array<i32, 16>) -> u32 {
-    var d = d_in;
-    var best = 0;
-    for (var start = 0u; start < 16u; start++) {
-        var lo = 1000;
-        var hi = -1000;
-        for (var j = 0u; j < 9u; j++) {
-            let v = d[(start + j) & 15u];
-            lo = min(lo, v);
-            hi = max(hi, v);
-        }
-        best = max(best, max(lo, -hi));
-    }
-    return u32(best);
+// Lanes 1..4 of a, then lane 0 of b: the ring rotated by one sample (two by two, four by b).
+fn next1(a: vec4<i32>, b: vec4<i32>) -> vec4<i32> {
+    return vec4<i32>(a.y, a.z, a.w, b.x);
+}
+
+fn next2(a: vec4<i32>, b: vec4<i32>) -> vec4<i32> {
+    return vec4<i32>(a.z, a.w, b.x, b.y);
+}
+
+// Minima (or, on negated input, minus the maxima) of the 16 circular windows of 9 samples,
+// by doubling (2, 4, 8, then 9): straight-line code with constant indices, so the ring stays
+// in registers instead of a per-invocation array indexed at run time.
+fn windows_of_nine(r: array<vec4<i32>, 4>) -> array<vec4<i32>, 4> {
+    let a = r;
+    let two = array<vec4<i32>, 4>(
+        min(a[0], next1(a[0], a[1])),
+        min(a[1], next1(a[1], a[2])),
+        min(a[2], next1(a[2], a[3])),
+        min(a[3], next1(a[3], a[0])),
+    );
+    let four = array<vec4<i32>, 4>(
+        min(two[0], next2(two[0], two[1])),
+        min(two[1], next2(two[1], two[2])),
+        min(two[2], next2(two[2], two[3])),
+        min(two[3], next2(two[3], two[0])),
+    );
+    return array<vec4<i32>, 4>(
+        min(min(four[0], four[1]), a[2]),
+        min(min(four[1], four[2]), a[3]),
+        min(min(four[2], four[3]), a[0]),
+        min(min(four[3], four[0]), a[1]),
+    );
+}
+
+fn arc_score(d: array<i32, 16>) -> u32 {
+    let pos = array<vec4<i32>, 4>(
+        vec4<i32>(d[0], d[1], d[2], d[3]),
+        vec4<i32>(d[4], d[5], d[6], d[7]),
+        vec4<i32>(d[8], d[9], d[10], d[11]),
+        vec4<i32>(d[12], d[13], d[14], d[15]),
+    );
+    let neg = array<vec4<i32>, 4>(-pos[0], -pos[1], -pos[2], -pos[3]);
+    let lo = windows_of_nine(pos);
+    let hi = windows_of_nine(neg);
+    let best = max(max(max(lo[0], hi[0]), max(lo[1], hi[1])), max(max(lo[2], hi[2]), max(lo[3], hi[3])));
+    return u32(max(max(max(best.x, best.y), max(best.z, best.w)), 0));
 }
 
 fn raw_score(i: i32, w: i32) -> i32 {
@@ -142,25 +192,31 @@ fn suppress(@builtin(global_invocation_id) gid: vec3<u32>) {
     let keep = scores[out - w - 1u] < s && scores[out - w] < s && scores[out - w + 1u] < s
         && scores[out - 1u] < s && scores[out + 1u] <= s && scores[out + w - 1u] <= s
         && scores[out + w] <= s && scores[out + w + 1u] <= s;
-    if !keep {
-        suppressed[out] = 0u;
+    suppressed[out] = select(0u, s, keep);
+}
+
+// Sub-pixel offsets of the selected keypoints only: 9 ring scores per corner is the costliest
+// step of detection, and most survivors of suppression are not selected.
+@compute @workgroup_size(64)
+fn refine_keypoints(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let j = gid.y * nwg.x * 64u + gid.x;
+    if j >= min(count[0], arrayLength(&keypoints)) {
         return;
     }
-    let iw = i32(w);
-    let i = i32(out);
-    var r: array<i32, 9>;
-    for (var j = 0; j < 3; j++) {
-        for (var k = 0; k < 3; k++) {
-            r[j * 3 + k] = raw_score(i + (j - 1) * iw + (k - 1), iw);
-        }
-    }
-    let col0 = r[0] + 2 * r[3] + r[6];
-    let col1 = r[1] + 2 * r[4] + r[7];
-    let col2 = r[2] + 2 * r[5] + r[8];
-    let row0 = r[0] + 2 * r[1] + r[2];
-    let row1 = r[3] + 2 * r[4] + r[5];
-    let row2 = r[6] + 2 * r[7] + r[8];
-    let sub_x = parabola_offset(col0, col1, col2);
-    let sub_y = parabola_offset(row0, row1, row2);
-    suppressed[out] = s | (u32(sub_x + 128) << 8u) | (u32(sub_y + 128) << 17u);
+    let kp = keypoints[j];
+    let level = levels[kp.level];
+    let iw = i32(level.width);
+    let i = i32(level.offset + kp.y * level.width + kp.x);
+    // Named values, no per-invocation array: lavapipe keeps them in registers.
+    let r0 = raw_score(i - iw - 1, iw);
+    let r1 = raw_score(i - iw, iw);
+    let r2 = raw_score(i - iw + 1, iw);
+    let r3 = raw_score(i - 1, iw);
+    let r4 = raw_score(i, iw);
+    let r5 = raw_score(i + 1, iw);
+    let r6 = raw_score(i + iw - 1, iw);
+    let r7 = raw_score(i + iw, iw);
+    let r8 = raw_score(i + iw + 1, iw);
+    keypoints[j].sub_x = parabola_offset(r0 + 2 * r3 + r6, r1 + 2 * r4 + r7, r2 + 2 * r5 + r8);
+    keypoints[j].sub_y = parabola_offset(r0 + 2 * r1 + r2, r3 + 2 * r4 + r5, r6 + 2 * r7 + r8);
 }

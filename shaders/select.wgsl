@@ -198,14 +198,14 @@ fn emit(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) 
     }
     let level = dlevels[l];
     let pos = slot_pos[slot];
-    let packed = suppressed[level.offset + pos];
     var kp: Keypoint;
     kp.x = pos % level.width;
     kp.y = pos / level.width;
     kp.level = l;
-    kp.score = packed & 255u;
-    kp.sub_x = i32((packed >> 8u) & 511u) - 128;
-    kp.sub_y = i32((packed >> 17u) & 511u) - 128;
+    kp.score = slot_score[slot];
+    // Set by refine_keypoints (fast.wgsl).
+    kp.sub_x = 0;
+    kp.sub_y = 0;
     kp.angle_bin = 0u;
     kp.pad = 0u;
     keypoints[plan_out[params.n_levels + l] + rank] = kp;

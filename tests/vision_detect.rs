@@ -5,7 +5,7 @@ mod common;
 
 use episervo::gpu;
 use episervo::vision::corners::{
-    cpu_corner_scores, parabola_offset, raw_score, unpack_survivor, CornerMaps, EDGE, RING,
+    cpu_corner_scores, parabola_offset, raw_score, CornerMaps, EDGE, RING,
 };
 use episervo::vision::pyramid::{cpu_pyramid, pyramid_layout, run_gpu_pyramid, MIN_LEVEL_SIDE};
 use episervo::vision::pyramid::{pack_image_words, PyramidBuffers, PyramidStage};
@@ -251,14 +251,12 @@ fn fast_score_counts_the_weakest_step_of_the_best_arc() {
     assert_eq!(parabola_offset(3, 3, 3), 0);
 }
 
-/// Suppression keeps exactly the local maxima under the documented tie rule, and its sub-pixel
-/// offsets are the documented parabola vertices (recomputed here in f64 from the slow score).
-fn check_suppression(maps: &CornerMaps, layout: &PyramidLayout, raw: &[u8]) {
+/// Suppression keeps exactly the local maxima under the documented tie rule, with their scores.
+fn check_suppression(maps: &CornerMaps, layout: &PyramidLayout) {
     for level in &layout.levels {
         let (w, h) = (level.width as usize, level.height as usize);
         let score = &maps.score[level.offset as usize..][..w * h];
         let kept = &maps.suppressed[level.offset as usize..][..w * h];
-        let pixels = &raw[level.offset as usize..][..w * h];
         for y in 0..h {
             for x in 0..w {
                 let i = y * w + x;
@@ -273,33 +271,48 @@ fn check_suppression(maps: &CornerMaps, layout: &PyramidLayout, raw: &[u8]) {
                 let is_max = earlier.iter().all(|&j| score[j] < score[i])
                     && later.iter().all(|&j| score[j] <= score[i]);
                 assert_eq!(kept[i] != 0, is_max, "suppression at ({x},{y}) of {w}×{h}");
-                if !is_max {
-                    continue;
+                if is_max {
+                    assert_eq!(kept[i], score[i], "survivor score at ({x},{y})");
                 }
-                let (s, sx, sy) = unpack_survivor(kept[i]);
-                assert_eq!(s, score[i]);
-                let r = |dx: i32, dy: i32| {
-                    naive_score(
-                        pixels,
-                        w,
-                        (x as i32 + dx) as usize,
-                        (y as i32 + dy) as usize,
-                    ) as f64
-                };
-                let vertex = |a: f64, c: f64, b: f64| {
-                    let den = 2.0 * c - a - b;
-                    if den <= 0.0 {
-                        0
-                    } else {
-                        (128.0 * (b - a) / den).round().clamp(-128.0, 128.0) as i32
-                    }
-                };
-                let col = |dx| r(dx, -1) + 2.0 * r(dx, 0) + r(dx, 1);
-                let row = |dy| r(-1, dy) + 2.0 * r(0, dy) + r(1, dy);
-                assert_eq!(sx, vertex(col(-1), col(0), col(1)), "sub_x at ({x},{y})");
-                assert_eq!(sy, vertex(row(-1), row(0), row(1)), "sub_y at ({x},{y})");
             }
         }
+    }
+}
+
+/// The documented sub-pixel offset of a corner at `(x, y)`: parabola vertices recomputed in
+/// f64 from the slow score.
+fn naive_subpixel(pixels: &[u8], w: usize, x: u32, y: u32) -> (i32, i32) {
+    let r = |dx: i32, dy: i32| {
+        naive_score(
+            pixels,
+            w,
+            (x as i32 + dx) as usize,
+            (y as i32 + dy) as usize,
+        ) as f64
+    };
+    let vertex = |a: f64, c: f64, b: f64| {
+        let den = 2.0 * c - a - b;
+        if den <= 0.0 {
+            0
+        } else {
+            (128.0 * (b - a) / den).round().clamp(-128.0, 128.0) as i32
+        }
+    };
+    let col = |dx| r(dx, -1) + 2.0 * r(dx, 0) + r(dx, 1);
+    let row = |dy| r(-1, dy) + 2.0 * r(0, dy) + r(1, dy);
+    (
+        vertex(col(-1), col(0), col(1)),
+        vertex(row(-1), row(0), row(1)),
+    )
+}
+
+/// Every keypoint carries the documented sub-pixel offset.
+fn check_subpixel(keypoints: &[Keypoint], layout: &PyramidLayout, raw: &[u8]) {
+    for k in keypoints {
+        let level = &layout.levels[k.level as usize];
+        let pixels = &raw[level.offset as usize..][..(level.width * level.height) as usize];
+        let expected = naive_subpixel(pixels, level.width as usize, k.x, k.y);
+        assert_eq!((k.sub_x, k.sub_y), expected, "sub-pixel offset of {k:?}");
     }
 }
 
@@ -375,7 +388,8 @@ fn assert_gpu_detect_matches(image: &[u8], w: u32, h: u32, config: &FrontendConf
     let pyramid = cpu_pyramid(image, w, h, &layout).expect("sizes match");
     let maps = cpu_corner_scores(&pyramid, &layout, config);
     let keypoints = cpu_detect(&pyramid, &layout, config);
-    check_suppression(&maps, &layout, &pyramid.raw);
+    check_suppression(&maps, &layout);
+    check_subpixel(&keypoints, &layout, &pyramid.raw);
     check_selection(&keypoints, &layout, config);
     let groups = same_point_groups(&keypoints, &layout, config.duplicate_radius2);
     let shared = check_groups(&keypoints, &layout, config.duplicate_radius2, &groups);
@@ -662,6 +676,7 @@ fn naive_score(level: &[u8], w: usize, x: usize, y: usize) -> u32 {
 /// how many corners the fill from other levels contributed.
 fn naive_select(
     maps: &CornerMaps,
+    raw: &[u8],
     layout: &PyramidLayout,
     config: &FrontendConfig,
 ) -> (Vec<Keypoint>, usize) {
@@ -672,11 +687,12 @@ fn naive_select(
         let mut cells: std::collections::BTreeMap<(u32, u32), Vec<Keypoint>> = Default::default();
         for y in 0..level.height {
             for x in 0..level.width {
-                let packed = maps.suppressed[(level.offset + y * level.width + x) as usize];
-                if packed == 0 {
+                let score = maps.suppressed[(level.offset + y * level.width + x) as usize];
+                if score == 0 {
                     continue;
                 }
-                let (score, sub_x, sub_y) = unpack_survivor(packed);
+                let pixels = &raw[level.offset as usize..];
+                let (sub_x, sub_y) = naive_subpixel(pixels, level.width as usize, x, y);
                 let k = Keypoint {
                     x,
                     y,
@@ -751,7 +767,7 @@ fn cpu_corners_and_selection_match_the_documented_definitions() {
         }
         let keypoints = cpu_detect(&pyramid, &layout, &config);
         assert!(!keypoints.is_empty());
-        let (expected, filled) = naive_select(&maps, &layout, &config);
+        let (expected, filled) = naive_select(&maps, &pyramid.raw, &layout, &config);
         assert_eq!(keypoints, expected, "{w}×{h}");
         filled_total += filled;
     }

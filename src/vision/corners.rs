@@ -14,7 +14,7 @@
 //! larger row-major index (ties go to the lowest index). Sub-pixel offset: a parabola through
 //! the 1-2-1 weighted column (row) sums `a, c, b` of the raw scores of the 3×3 neighbourhood,
 //! `offset = round(128 · (b − a) / (2c − a − b))` in 1/256 px (0 when the denominator is not
-//! positive), clamped to ±128.
+//! positive), clamped to ±128; both backends compute it for the selected keypoints only.
 
 use crate::vision::pyramid::CpuPyramid;
 pub use crate::vision::pyramid::EDGE;
@@ -88,20 +88,6 @@ fn arc_of_nine16(m: u16) -> u16 {
     let four = two & two.rotate_right(2);
     let eight = four & four.rotate_right(4);
     eight & m.rotate_right(8)
-}
-
-/// Pack a suppression survivor as the GPU stores it: `score | (sub_x + 128) << 8 | (sub_y + 128) << 17`.
-pub fn pack_survivor(score: u32, sub_x: i32, sub_y: i32) -> u32 {
-    score | ((sub_x + 128) as u32) << 8 | ((sub_y + 128) as u32) << 17
-}
-
-/// Inverse of [`pack_survivor`]: (score, sub_x, sub_y).
-pub fn unpack_survivor(packed: u32) -> (u32, i32, i32) {
-    (
-        packed & 255,
-        ((packed >> 8) & 511) as i32 - 128,
-        ((packed >> 17) & 511) as i32 - 128,
-    )
 }
 
 /// Vertex of the parabola through (−1, a), (0, c), (1, b), in 1/256 px, rounded half away from 0.
@@ -274,7 +260,8 @@ pub fn for_each_survivor(
 pub struct CornerMaps {
     /// Thresholded FAST score before suppression.
     pub score: Vec<u32>,
-    /// Survivors of suppression, packed by [`pack_survivor`]; 0 elsewhere.
+    /// Score of each survivor of suppression; 0 elsewhere. Sub-pixel offsets are computed
+    /// for the selected keypoints only ([`subpixel_offset`]).
     pub suppressed: Vec<u32>,
 }
 
@@ -307,8 +294,7 @@ pub fn cpu_corner_scores(
         }
         let suppressed = &mut maps.suppressed[offset..offset + w * h];
         for_each_survivor(&scores, w, h, |x, y, score| {
-            let (sx, sy) = subpixel_offset(pixels, w, x, y);
-            suppressed[y * w + x] = pack_survivor(score, sx, sy);
+            suppressed[y * w + x] = score;
         });
     }
     maps

@@ -14,9 +14,7 @@
 //! `cell_size` is clamped to 1..=4096 (the GPU packs an in-cell index into 24 bits).
 
 use crate::gpu::{self, GpuContext, Kernel};
-use crate::vision::corners::{
-    for_each_survivor, level_scores, subpixel_offset, unpack_survivor, CornerMaps,
-};
+use crate::vision::corners::{for_each_survivor, level_scores, subpixel_offset, CornerMaps};
 use crate::vision::pyramid::{
     bind_at, pack_image_words, read_pyramid, CpuPyramid, PyramidBuffers, PyramidStage,
 };
@@ -236,7 +234,7 @@ pub struct KeypointBuffers {
     pub capacity: u32,
     /// Thresholded FAST scores, one u32 per pyramid pixel.
     pub scores: wgpu::Buffer,
-    /// Suppression survivors packed by [`crate::vision::corners::pack_survivor`], 0 elsewhere.
+    /// Score of each suppression survivor, 0 elsewhere.
     pub suppressed: wgpu::Buffer,
     /// The layout these buffers were sized for.
     pub layout: PyramidLayout,
@@ -341,6 +339,7 @@ impl KeypointBuffers {
 pub struct DetectStage {
     fast_score: Kernel,
     suppress: Kernel,
+    refine: Kernel,
     cell_select: Kernel,
     level_rank: Kernel,
     plan: Kernel,
@@ -364,6 +363,7 @@ impl DetectStage {
         Ok(Self {
             fast_score: Kernel::new(ctx, "fast score", FAST_SHADER, "fast_score")?,
             suppress: Kernel::new(ctx, "fast suppress", FAST_SHADER, "suppress")?,
+            refine: Kernel::new(ctx, "fast refine", FAST_SHADER, "refine_keypoints")?,
             cell_select: Kernel::new(ctx, "select cells", SELECT_SHADER, "cell_select")?,
             level_rank: Kernel::new(ctx, "select rank", SELECT_SHADER, "level_rank")?,
             plan: Kernel::new(ctx, "select plan", SELECT_SHADER, "plan")?,
@@ -407,12 +407,7 @@ impl DetectStage {
             ctx,
             &self.suppress,
             "fast suppress",
-            &[
-                (0, &pyramid.raw),
-                (1, &pyramid.levels),
-                (3, &out.scores),
-                (4, &out.suppressed),
-            ],
+            &[(1, &pyramid.levels), (3, &out.scores), (4, &out.suppressed)],
         );
         self.suppress.dispatch(encoder, &bind, tiles);
         if out.total_slots == 0 {
@@ -466,9 +461,9 @@ impl DetectStage {
             &self.emit,
             "select emit",
             &[
-                (0, &out.suppressed),
                 (1, &out.dlevels),
                 (2, &out.params),
+                (3, &out.slot_score),
                 (4, &out.slot_pos),
                 (5, &out.ranks),
                 (7, &out.plan),
@@ -477,6 +472,19 @@ impl DetectStage {
         );
         self.emit
             .dispatch(encoder, &bind, slot_groups(out.total_slots));
+        let bind = bind_at(
+            ctx,
+            &self.refine,
+            "fast refine",
+            &[
+                (0, &pyramid.raw),
+                (1, &pyramid.levels),
+                (5, &out.keypoints),
+                (6, &out.count),
+            ],
+        );
+        self.refine
+            .dispatch(encoder, &bind, slot_groups(out.capacity));
         let bind = bind_at(
             ctx,
             &self.groups,
@@ -551,9 +559,4 @@ pub fn run_gpu_detect(
         keypoints,
         groups,
     })
-}
-
-/// Decoded score of a packed suppression map entry (0 where suppressed).
-pub fn survivor_score(packed: u32) -> u32 {
-    unpack_survivor(packed).0
 }
