@@ -46,6 +46,14 @@ struct Params {
 @group(0) @binding(4) var<storage, read_write> suppressed: array<u32>;
 @group(0) @binding(5) var<storage, read_write> keypoints: array<Keypoint>;
 @group(0) @binding(6) var<storage, read> count: array<u32>;
+// [level, ty << 16 | tx] per workgroup of the per-pixel kernels (src/vision/pyramid.rs).
+@group(0) @binding(7) var<storage, read> tiles: array<vec2<u32>>;
+
+// The pixel (x, y, level) of invocation lid of workgroup t, which covers tiles[t].
+fn tile_pixel(t: u32, lid: vec3<u32>) -> vec3<u32> {
+    let tile = tiles[t];
+    return vec3<u32>((tile.y & 0xffffu) * 16u + lid.x, (tile.y >> 16u) * 16u + lid.y, tile.x);
+}
 
 fn px(i: i32) -> i32 {
     return i32(raw[u32(i)]);
@@ -127,7 +135,16 @@ fn raw_score(i: i32, w: i32) -> i32 {
 }
 
 @compute @workgroup_size(16, 16)
-fn fast_score(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn fast_score(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let tile = wg.y * nwg.x + wg.x;
+    if tile >= arrayLength(&tiles) {
+        return;
+    }
+    let gid = tile_pixel(tile, lid);
     let level = levels[gid.z];
     if gid.x >= level.width || gid.y >= level.height {
         return;
@@ -176,7 +193,16 @@ fn parabola_offset(a: i32, c: i32, b: i32) -> i32 {
 }
 
 @compute @workgroup_size(16, 16)
-fn suppress(@builtin(global_invocation_id) gid: vec3<u32>) {
+fn suppress(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let tile = wg.y * nwg.x + wg.x;
+    if tile >= arrayLength(&tiles) {
+        return;
+    }
+    let gid = tile_pixel(tile, lid);
     let level = levels[gid.z];
     if gid.x >= level.width || gid.y >= level.height {
         return;

@@ -64,20 +64,14 @@ fn best_two(
                 let c = countOneBits(lo ^ tile[2u * t]) + countOneBits(hi ^ tile[2u * t + 1u]);
                 let d = c.x + c.y + c.z + c.w;
                 // Invariant: second = the smallest distance seen outside best_group's group.
+                // Selects, not branches: lavapipe would run every branch for every lane.
                 let g = tile_group[t];
-                if g == best_group {
-                    if d < best {
-                        best = d;
-                        index = start + t;
-                    }
-                } else if d < best {
-                    second = best;
-                    best = d;
-                    index = start + t;
-                    best_group = g;
-                } else if d < second {
-                    second = d;
-                }
+                let better = d < best;
+                let outside = g != best_group;
+                second = select(second, select(min(second, d), best, better), outside);
+                best = select(best, d, better);
+                index = select(index, start + t, better);
+                best_group = select(best_group, g, better);
             }
         }
         workgroupBarrier();

@@ -1,6 +1,6 @@
 // Image pyramid: unpack the u8 input, resample level l from level l-1 (bilinear, 1/256 taps
 // precomputed on the host), then a 7x7 binomial smoothing of every level (clamped borders,
-// one rounding). Integer arithmetic only, so the CPU reference in src/vision/pyramid.rs agrees
+// separable with exact row sums, one rounding). Integer arithmetic only, so the CPU reference in src/vision/pyramid.rs agrees
 // bit for bit. One u32 (0..255) per pixel; levels packed at Level.offset.
 
 struct Level {
@@ -23,6 +23,9 @@ struct Step {
 @group(0) @binding(3) var<uniform> step: Step;
 @group(0) @binding(4) var<storage, read> taps: array<u32>;
 @group(0) @binding(5) var<storage, read_write> smooth_out: array<u32>;
+// [level, ty << 16 | tx] per workgroup of the per-pixel kernels (src/vision/pyramid.rs).
+@group(0) @binding(6) var<storage, read> tiles: array<vec2<u32>>;
+@group(0) @binding(7) var<storage, read_write> smooth_rows_out: array<u32>;
 
 @compute @workgroup_size(16, 16)
 fn unpack(@builtin(global_invocation_id) gid: vec3<u32>) {
@@ -56,33 +59,77 @@ fn resample(@builtin(global_invocation_id) gid: vec3<u32>) {
     raw[dst.offset + gid.y * dst.width + gid.x] = ((256u - wy) * top + wy * bottom + 32768u) >> 16u;
 }
 
-fn binomial(k: i32) -> u32 {
-    switch k {
-        case 0, 6: { return 1u; }
-        case 1, 5: { return 6u; }
-        case 2, 4: { return 15u; }
-        default: { return 20u; }
-    }
+// The pixel (x, y, level) of invocation lid of workgroup t, which covers tiles[t].
+fn tile_pixel(t: u32, lid: vec3<u32>) -> vec3<u32> {
+    let tile = tiles[t];
+    return vec3<u32>((tile.y & 0xffffu) * 16u + lid.x, (tile.y >> 16u) * 16u + lid.y, tile.x);
 }
 
+// 1 6 15 20 15 6 1 over seven samples, straight-line (lavapipe runs every branch of a loop body).
+fn binomial7(v0: u32, v1: u32, v2: u32, v3: u32, v4: u32, v5: u32, v6: u32) -> u32 {
+    return (v0 + v6) + 6u * (v1 + v5) + 15u * (v2 + v4) + 20u * v3;
+}
+
+// Separable smoothing, pass 1: exact horizontal sums (clamped borders) of every level.
 @compute @workgroup_size(16, 16)
-fn smooth_levels(@builtin(global_invocation_id) gid: vec3<u32>) {
-    let level = levels[gid.z];
-    if gid.x >= level.width || gid.y >= level.height {
+fn smooth_rows(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let t = wg.y * nwg.x + wg.x;
+    if t >= arrayLength(&tiles) {
         return;
     }
-    let w = i32(level.width);
-    let h = i32(level.height);
-    var sum = 0u;
-    for (var dy = 0; dy < 7; dy++) {
-        let y = clamp(i32(gid.y) + dy - 3, 0, h - 1);
-        let row = level.offset + u32(y * w);
-        var row_sum = 0u;
-        for (var dx = 0; dx < 7; dx++) {
-            let x = clamp(i32(gid.x) + dx - 3, 0, w - 1);
-            row_sum += binomial(dx) * raw[row + u32(x)];
-        }
-        sum += binomial(dy) * row_sum;
+    let p = tile_pixel(t, lid);
+    let level = levels[p.z];
+    if p.x >= level.width || p.y >= level.height {
+        return;
     }
-    smooth_out[level.offset + gid.y * level.width + gid.x] = (sum + 2048u) >> 12u;
+    let row = level.offset + p.y * level.width;
+    let x = i32(p.x);
+    let last = i32(level.width) - 1;
+    let v = array<u32, 7>(
+        raw[row + u32(clamp(x - 3, 0, last))],
+        raw[row + u32(clamp(x - 2, 0, last))],
+        raw[row + u32(clamp(x - 1, 0, last))],
+        raw[row + p.x],
+        raw[row + u32(clamp(x + 1, 0, last))],
+        raw[row + u32(clamp(x + 2, 0, last))],
+        raw[row + u32(clamp(x + 3, 0, last))],
+    );
+    smooth_rows_out[row + p.x] = binomial7(v[0], v[1], v[2], v[3], v[4], v[5], v[6]);
+}
+
+// Pass 2: vertical sums of the row sums and the single rounding, equal to the 2-D filter.
+@compute @workgroup_size(16, 16)
+fn smooth_columns(
+    @builtin(workgroup_id) wg: vec3<u32>,
+    @builtin(num_workgroups) nwg: vec3<u32>,
+    @builtin(local_invocation_id) lid: vec3<u32>,
+) {
+    let t = wg.y * nwg.x + wg.x;
+    if t >= arrayLength(&tiles) {
+        return;
+    }
+    let p = tile_pixel(t, lid);
+    let level = levels[p.z];
+    if p.x >= level.width || p.y >= level.height {
+        return;
+    }
+    let w = level.width;
+    let col = level.offset + p.x;
+    let y = i32(p.y);
+    let last = i32(level.height) - 1;
+    let v = array<u32, 7>(
+        smooth_rows_out[col + u32(clamp(y - 3, 0, last)) * w],
+        smooth_rows_out[col + u32(clamp(y - 2, 0, last)) * w],
+        smooth_rows_out[col + u32(clamp(y - 1, 0, last)) * w],
+        smooth_rows_out[col + p.y * w],
+        smooth_rows_out[col + u32(clamp(y + 1, 0, last)) * w],
+        smooth_rows_out[col + u32(clamp(y + 2, 0, last)) * w],
+        smooth_rows_out[col + u32(clamp(y + 3, 0, last)) * w],
+    );
+    let sum = binomial7(v[0], v[1], v[2], v[3], v[4], v[5], v[6]);
+    smooth_out[col + p.y * w] = (sum + 2048u) >> 12u;
 }

@@ -85,6 +85,31 @@ pub fn resample_taps(src_len: u32, dst_len: u32) -> Vec<u32> {
         .collect()
 }
 
+/// Side of the square pixel tiles the per-pixel kernels run on (their workgroup is one tile).
+pub const TILE: u32 = 16;
+
+/// The [`TILE`]² tiles covering every level, each as `[level, ty << 16 | tx]`. Per-pixel kernels
+/// run one workgroup per tile instead of level 0's grid on every level: lavapipe pays in full
+/// for invocations that fall outside their level (2.6× more with 8 levels of factor 1.2).
+pub fn pixel_tiles(layout: &PyramidLayout) -> Vec<[u32; 2]> {
+    let mut tiles = Vec::new();
+    for (l, level) in layout.levels.iter().enumerate() {
+        for ty in 0..level.height.div_ceil(TILE) {
+            for tx in 0..level.width.div_ceil(TILE) {
+                tiles.push([l as u32, ty << 16 | tx]);
+            }
+        }
+    }
+    tiles
+}
+
+/// A 2-D grid of `n` workgroups (at most 65 535 along x, the guaranteed per-dimension limit);
+/// kernels number them `wg.y · nwg.x + wg.x` and skip those at or past `n`.
+pub fn flat_grid(n: u32) -> [u32; 3] {
+    let x = n.clamp(1, 65535);
+    [x, n.div_ceil(x).max(1), 1]
+}
+
 /// A pyramid on the host: one byte per pixel, levels packed at `LevelInfo::offset`.
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
 pub struct CpuPyramid {
@@ -246,6 +271,11 @@ pub struct PyramidBuffers {
     pub smooth: wgpu::Buffer,
     /// `GpuLevel` per level.
     pub levels: wgpu::Buffer,
+    /// [`pixel_tiles`] of the layout, for the per-pixel kernels.
+    pub tiles: wgpu::Buffer,
+    pub tile_count: u32,
+    /// Horizontal 7-tap sums of the smoothing (exact, before the vertical pass).
+    smooth_rows: wgpu::Buffer,
     taps: wgpu::Buffer,
     steps: Vec<wgpu::Buffer>,
 }
@@ -283,14 +313,23 @@ impl PyramidBuffers {
                 .write_buffer(&buffer, 0, bytemuck::bytes_of(&step));
             steps.push(buffer);
         }
+        let tiles = pixel_tiles(layout);
         Ok(Self {
             layout: layout.clone(),
+            tile_count: tiles.len() as u32,
+            tiles: gpu::upload(ctx, "pyramid tiles", &tiles),
+            smooth_rows: gpu::storage_buffer(ctx, "pyramid smooth rows", bytes),
             raw: gpu::storage_buffer(ctx, "pyramid raw", bytes),
             smooth: gpu::storage_buffer(ctx, "pyramid smooth", bytes),
             levels: gpu::upload(ctx, "pyramid levels", &gpu_levels),
             taps: gpu::upload(ctx, "pyramid taps", &taps),
             steps,
         })
+    }
+
+    /// The workgroup grid of a per-pixel kernel: one workgroup per tile.
+    pub fn tile_grid(&self) -> [u32; 3] {
+        flat_grid(self.tile_count)
     }
 
     /// Words of packed input the stage reads (at least one).
@@ -307,7 +346,8 @@ impl PyramidBuffers {
 pub struct PyramidStage {
     unpack: Kernel,
     resample: Kernel,
-    smooth: Kernel,
+    smooth_rows: Kernel,
+    smooth_columns: Kernel,
 }
 
 const SHADER: &str = include_str!("../../shaders/pyramid.wgsl");
@@ -339,7 +379,8 @@ impl PyramidStage {
         Ok(Self {
             unpack: Kernel::new(ctx, "pyramid unpack", SHADER, "unpack")?,
             resample: Kernel::new(ctx, "pyramid resample", SHADER, "resample")?,
-            smooth: Kernel::new(ctx, "pyramid smooth", SHADER, "smooth_levels")?,
+            smooth_rows: Kernel::new(ctx, "pyramid smooth rows", SHADER, "smooth_rows")?,
+            smooth_columns: Kernel::new(ctx, "pyramid smooth", SHADER, "smooth_columns")?,
         })
     }
 
@@ -388,17 +429,30 @@ impl PyramidStage {
         }
         let bind = bind_at(
             ctx,
-            &self.smooth,
-            "pyramid smooth",
+            &self.smooth_rows,
+            "pyramid smooth rows",
             &[
                 (0, &buffers.raw),
                 (1, &buffers.levels),
-                (5, &buffers.smooth),
+                (6, &buffers.tiles),
+                (7, &buffers.smooth_rows),
             ],
         );
-        let n = buffers.layout.levels.len() as u32;
-        self.smooth
-            .dispatch(encoder, &bind, [tiles[0], tiles[1], n]);
+        self.smooth_rows
+            .dispatch(encoder, &bind, buffers.tile_grid());
+        let bind = bind_at(
+            ctx,
+            &self.smooth_columns,
+            "pyramid smooth",
+            &[
+                (1, &buffers.levels),
+                (5, &buffers.smooth),
+                (6, &buffers.tiles),
+                (7, &buffers.smooth_rows),
+            ],
+        );
+        self.smooth_columns
+            .dispatch(encoder, &bind, buffers.tile_grid());
     }
 }
 

@@ -382,15 +382,10 @@ impl DetectStage {
         out: &KeypointBuffers,
     ) {
         encoder.clear_buffer(&out.count, 0, None);
-        let Some(level0) = pyramid.layout.levels.first() else {
+        if pyramid.layout.levels.is_empty() {
             return;
-        };
+        }
         let n_levels = pyramid.layout.levels.len() as u32;
-        let tiles = [
-            gpu::groups(level0.width, 16),
-            gpu::groups(level0.height, 16),
-            n_levels,
-        ];
         let bind = bind_at(
             ctx,
             &self.fast_score,
@@ -400,16 +395,23 @@ impl DetectStage {
                 (1, &pyramid.levels),
                 (2, &out.params),
                 (3, &out.scores),
+                (7, &pyramid.tiles),
             ],
         );
-        self.fast_score.dispatch(encoder, &bind, tiles);
+        self.fast_score
+            .dispatch(encoder, &bind, pyramid.tile_grid());
         let bind = bind_at(
             ctx,
             &self.suppress,
             "fast suppress",
-            &[(1, &pyramid.levels), (3, &out.scores), (4, &out.suppressed)],
+            &[
+                (1, &pyramid.levels),
+                (3, &out.scores),
+                (4, &out.suppressed),
+                (7, &pyramid.tiles),
+            ],
         );
-        self.suppress.dispatch(encoder, &bind, tiles);
+        self.suppress.dispatch(encoder, &bind, pyramid.tile_grid());
         if out.total_slots == 0 {
             return;
         }
