@@ -134,18 +134,57 @@ fn raw_score(i: i32, w: i32) -> i32 {
     return i32(arc_score(ring(i, w)));
 }
 
+// The tile's pixels and a 3-pixel apron, staged once per workgroup (two loads per invocation)
+// so the 17 ring reads per pixel come from workgroup memory.
+const PATCH: u32 = 22u;
+var<workgroup> apron: array<i32, 484>;
+
+// Ring differences around patch index k (stride PATCH), as `ring` does on the level.
+fn patch_ring(k: i32) -> array<i32, 16> {
+    let w = i32(PATCH);
+    let p = apron[k];
+    var d: array<i32, 16>;
+    d[0] = apron[k - 3 * w] - p;
+    d[1] = apron[k - 3 * w + 1] - p;
+    d[2] = apron[k - 2 * w + 2] - p;
+    d[3] = apron[k - w + 3] - p;
+    d[4] = apron[k + 3] - p;
+    d[5] = apron[k + w + 3] - p;
+    d[6] = apron[k + 2 * w + 2] - p;
+    d[7] = apron[k + 3 * w + 1] - p;
+    d[8] = apron[k + 3 * w] - p;
+    d[9] = apron[k + 3 * w - 1] - p;
+    d[10] = apron[k + 2 * w - 2] - p;
+    d[11] = apron[k + w - 3] - p;
+    d[12] = apron[k - 3] - p;
+    d[13] = apron[k - w - 3] - p;
+    d[14] = apron[k - 2 * w - 2] - p;
+    d[15] = apron[k - 3 * w - 1] - p;
+    return d;
+}
+
 @compute @workgroup_size(16, 16)
 fn fast_score(
     @builtin(workgroup_id) wg: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
     @builtin(local_invocation_id) lid: vec3<u32>,
+    @builtin(local_invocation_index) lindex: u32,
 ) {
     let tile = wg.y * nwg.x + wg.x;
     if tile >= arrayLength(&tiles) {
         return;
     }
-    let gid = tile_pixel(tile, lid);
-    let level = levels[gid.z];
+    let origin = tile_pixel(tile, vec3<u32>(0u));
+    let level = levels[origin.z];
+    // Apron pixels outside the level are clamped in; they only reach pixels within EDGE of
+    // the border, whose score is 0.
+    for (var k = lindex; k < PATCH * PATCH; k += 256u) {
+        let x = clamp(i32(origin.x + k % PATCH) - 3, 0, i32(level.width) - 1);
+        let y = clamp(i32(origin.y + k / PATCH) - 3, 0, i32(level.height) - 1);
+        apron[k] = i32(raw[level.offset + u32(y) * level.width + u32(x)]);
+    }
+    workgroupBarrier();
+    let gid = origin + lid;
     if gid.x >= level.width || gid.y >= level.height {
         return;
     }
@@ -154,14 +193,14 @@ fn fast_score(
         scores[out] = 0u;
         return;
     }
-    let w = i32(level.width);
-    let i = i32(out);
-    let p = px(i);
+    let w = i32(PATCH);
+    let i = i32((lid.y + 3u) * PATCH + lid.x + 3u);
+    let p = apron[i];
     let t = i32(min(params.threshold, 255u));
-    let n = px(i - 3 * w);
-    let e = px(i + 3);
-    let s = px(i + 3 * w);
-    let west = px(i - 3);
+    let n = apron[i - 3 * w];
+    let e = apron[i + 3];
+    let s = apron[i + 3 * w];
+    let west = apron[i - 3];
     let bn = n > p + t;
     let be = e > p + t;
     let bs = s > p + t;
@@ -174,7 +213,7 @@ fn fast_score(
         || (dn && de) || (de && ds) || (ds && dw) || (dw && dn);
     var score = 0u;
     if candidate {
-        score = arc_score(ring(i, w));
+        score = arc_score(patch_ring(i));
         if score <= params.threshold {
             score = 0u;
         }
