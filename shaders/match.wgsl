@@ -1,14 +1,15 @@
 // Brute-force Hamming matching, semantics in src/vision/matching.rs.
 //
-// best_two: one thread per query holding its 8 words in registers; the workgroup stages tiles
-// of 64 train descriptors in workgroup memory and every thread scans the tile in ascending
-// train index (strict < keeps the lowest index among equal distances). Run twice: current →
+// best_two: one thread per query holding its 8 words in registers; every thread scans the train
+// descriptors in ascending index (strict < keeps the lowest index among equal distances), all
+// threads at the same index, so the loads are uniform (no staging in workgroup memory: on
+// lavapipe its barriers cost more than they save). Run twice: current →
 // desired (best and second best) and desired → current (best only is used).
 // finalize: ratio test in integers and the optional mutual check, one thread per query.
 //
 // The two entry points reuse binding numbers on distinct variables (each binds 0..4 by position).
 
-const TILE: u32 = 64u;
+const GROUP: u32 = 64u;
 const NO_SECOND: u32 = 65536u;
 const NONE: u32 = 0xffffffffu;
 
@@ -23,8 +24,6 @@ const NONE: u32 = 0xffffffffu;
 // Same-point group of every train descriptor: the second best is taken outside the best's group.
 @group(0) @binding(5) var<storage, read> train_group: array<u32>;
 
-var<workgroup> tile: array<vec4<u32>, 128>;
-var<workgroup> tile_group: array<u32, 64>;
 var<workgroup> train_n: u32;
 
 @compute @workgroup_size(64)
@@ -33,7 +32,7 @@ fn best_two(
     @builtin(workgroup_id) wid: vec3<u32>,
     @builtin(num_workgroups) nwg: vec3<u32>,
 ) {
-    let q = (wid.y * nwg.x + wid.x) * TILE + lid;
+    let q = (wid.y * nwg.x + wid.x) * GROUP + lid;
     let n_query = min(min(query_count[0], arrayLength(&query_desc) / 2u), arrayLength(&best_out));
     if lid == 0u {
         train_n = min(train_count[0], arrayLength(&train_desc) / 2u);
@@ -50,31 +49,20 @@ fn best_two(
     var second = NO_SECOND;
     var index = NONE;
     var best_group = NONE;
-    for (var start = 0u; start < n_train; start += TILE) {
-        let j_load = start + lid;
-        if j_load < n_train {
-            tile[2u * lid] = train_desc[2u * j_load];
-            tile[2u * lid + 1u] = train_desc[2u * j_load + 1u];
-            tile_group[lid] = select(j_load, train_group[j_load], j_load < arrayLength(&train_group));
+    if live {
+        for (var j = 0u; j < n_train; j++) {
+            let c = countOneBits(lo ^ train_desc[2u * j]) + countOneBits(hi ^ train_desc[2u * j + 1u]);
+            let d = c.x + c.y + c.z + c.w;
+            // Invariant: second = the smallest distance seen outside best_group's group.
+            // Selects, not branches: lavapipe would run every branch for every lane.
+            let g = select(j, train_group[j], j < arrayLength(&train_group));
+            let better = d < best;
+            let outside = g != best_group;
+            second = select(second, select(min(second, d), best, better), outside);
+            best = select(best, d, better);
+            index = select(index, j, better);
+            best_group = select(best_group, g, better);
         }
-        workgroupBarrier();
-        let end = min(TILE, n_train - start);
-        if live {
-            for (var t = 0u; t < end; t++) {
-                let c = countOneBits(lo ^ tile[2u * t]) + countOneBits(hi ^ tile[2u * t + 1u]);
-                let d = c.x + c.y + c.z + c.w;
-                // Invariant: second = the smallest distance seen outside best_group's group.
-                // Selects, not branches: lavapipe would run every branch for every lane.
-                let g = tile_group[t];
-                let better = d < best;
-                let outside = g != best_group;
-                second = select(second, select(min(second, d), best, better), outside);
-                best = select(best, d, better);
-                index = select(index, start + t, better);
-                best_group = select(best_group, g, better);
-            }
-        }
-        workgroupBarrier();
     }
     if live {
         best_out[q] = vec4<u32>(index, best, second, 0u);

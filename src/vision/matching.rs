@@ -15,8 +15,8 @@
 //!   the mutual check accepts a backward best in the query's own group. Without labels each
 //!   descriptor is its own group, which is exactly the plain definition above.
 //!
-//! The GPU runs three dispatches: best two forward (tiles of 64 desired descriptors staged in
-//! workgroup memory), best backward (same kernel, roles swapped), and a per-query finalise that
+//! The GPU runs three dispatches: best two forward (every query thread scans the desired
+//! descriptors in order, all at the same index), best backward (same kernel, roles swapped), and a per-query finalise that
 //! writes (desired index or `u32::MAX`, best distance). The host reads that per-query array and
 //! compacts it into matches ordered by query index.
 
@@ -29,7 +29,7 @@ use crate::Result;
 pub const NO_SECOND: u32 = 1 << 16;
 /// Fixed-point scale of the ratio.
 pub const RATIO_ONE: u32 = 1024;
-/// Queries per workgroup, and desired descriptors per workgroup-memory tile.
+/// Queries per workgroup.
 const WORKGROUP: u32 = 64;
 
 /// The integer ratio `round(ratio · 1024)`, clamped to 0..=4096 (NaN → 0: nothing passes).
