@@ -57,6 +57,38 @@ const GROUP: u32 = 64u;
 var<workgroup> best_key: atomic<u32>;
 var<workgroup> chosen: u32;
 
+// The best four keys below `below` among this invocation's pixels of the cell (lid, lid +
+// GROUP, ...), best first, 0 where there are fewer; `more` when there were more than four.
+struct Top4 {
+    keys: vec4<u32>,
+    more: bool,
+}
+
+fn scan_top4(level: DetectLevel, cell: vec2<u32>, lid: u32, below: u32) -> Top4 {
+    let cs = params.cell_size;
+    var m = vec4<u32>(0u);
+    var n = 0u;
+    for (var i = lid; i < cs * cs; i += GROUP) {
+        let x = cell.x * cs + i % cs;
+        let y = cell.y * cs + i / cs;
+        if x < level.width && y < level.height {
+            let s = suppressed[level.offset + y * level.width + x] & 255u;
+            // Key: score in the top 8 bits, then the inverted in-cell index (lower index wins).
+            let key = select(0u, (s << 24u) | (0xffffffu - i), s > 0u && ((s << 24u) | (0xffffffu - i)) < below);
+            // Insertion into the sorted four by selects (keys are unique).
+            m.w = select(m.w, select(key, m.z, key > m.z), key > m.w);
+            m.z = select(m.z, select(key, m.y, key > m.y), key > m.z);
+            m.y = select(m.y, select(key, m.x, key > m.x), key > m.y);
+            m.x = select(m.x, key, key > m.x);
+            n += u32(key > 0u);
+        }
+    }
+    return Top4(m, n > 4u);
+}
+
+// A cell's best per_cell corners, best first: each invocation scans its pixels once for its
+// best four, and per round the workgroup takes the maximum of the invocations' heads (an
+// invocation that runs out of its four rescans below its last taken key).
 @compute @workgroup_size(64)
 fn cell_select(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) lid: u32) {
     let level = dlevels[wg.z];
@@ -64,30 +96,14 @@ fn cell_select(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
         return;
     }
     let cs = params.cell_size;
-    let cell_pixels = cs * cs;
     let slot0 = level.slot_base + (wg.y * level.cells_x + wg.x) * params.per_cell;
-    var prev = EMPTY;
+    var top = scan_top4(level, wg.xy, lid, EMPTY);
     for (var k = 0u; k < params.per_cell; k++) {
         if lid == 0u {
             atomicStore(&best_key, 0u);
         }
         workgroupBarrier();
-        // Key: score in the top 8 bits, then the inverted in-cell index (lower index wins).
-        var mine = 0u;
-        for (var i = lid; i < cell_pixels; i += GROUP) {
-            let x = wg.x * cs + i % cs;
-            let y = wg.y * cs + i / cs;
-            if x < level.width && y < level.height {
-                let s = suppressed[level.offset + y * level.width + x] & 255u;
-                if s > 0u {
-                    let key = (s << 24u) | (0xffffffu - i);
-                    if key < prev && key > mine {
-                        mine = key;
-                    }
-                }
-            }
-        }
-        atomicMax(&best_key, mine);
+        atomicMax(&best_key, top.keys.x);
         workgroupBarrier();
         if lid == 0u {
             let key = atomicLoad(&best_key);
@@ -104,7 +120,13 @@ fn cell_select(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_i
             }
         }
         workgroupBarrier();
-        prev = chosen;
+        let taken = chosen;
+        if taken != 0u && top.keys.x == taken {
+            top.keys = vec4<u32>(top.keys.yzw, 0u);
+            if top.keys.x == 0u && top.more {
+                top = scan_top4(level, wg.xy, lid, taken);
+            }
+        }
     }
 }
 

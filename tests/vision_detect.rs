@@ -448,6 +448,21 @@ fn gpu_detection_matches_cpu_on_random_images() {
 }
 
 #[test]
+fn gpu_cell_selection_matches_cpu_beyond_four_per_invocation() {
+    // The GPU keeps each invocation's best four of a cell and rescans when a cell takes more
+    // from one invocation: 64 px cells (64 pixels per invocation) and up to 24 per cell.
+    let mut config = FrontendConfig::default();
+    config.cell_size = 64;
+    config.fast_threshold = 8;
+    for per_cell in [5, 24] {
+        config.per_cell = per_cell;
+        config.max_features = 4000;
+        let n = assert_gpu_detect_matches(&blurred_noise(320, 240, 11), 320, 240, &config);
+        assert!(n > 0);
+    }
+}
+
+#[test]
 fn budgets_follow_level_areas() {
     let layout = pyramid_layout(640, 480, &FrontendConfig::default());
     let budgets = level_budgets(&layout, 2000);
