@@ -1,12 +1,18 @@
 #!/usr/bin/env bash
 # Prepares a fresh Debian machine for episervo: checks the Rust toolchain and, when no Vulkan
 # driver is present, installs Mesa's software one (lavapipe). Sourced by scripts/demo and
-# scripts/test so that both work on their own.
-set -euo pipefail
+# scripts/test so that both work on their own; `source scripts/setup.sh` in an interactive shell
+# sets the same environment and leaves the shell's options alone.
+if [[ "${BASH_SOURCE[0]}" == "$0" ]]; then set -euo pipefail; fi
+
+# Prints why and fails; callers then `return` (sourced) or `exit` (run).
+setup_fail() {
+    echo "$1" >&2
+    return 1
+}
 
 if ! command -v cargo >/dev/null 2>&1; then
-    echo "episervo needs a Rust toolchain (cargo, rustc >= 1.87); install it with rustup." >&2
-    exit 1
+    setup_fail "episervo needs a Rust toolchain (cargo, rustc >= 1.87); install it with rustup." || return 1 2>/dev/null || exit 1
 fi
 
 have_vulkan_driver() {
@@ -22,8 +28,10 @@ if ! have_vulkan_driver; then
     sudo_cmd=""
     if [ "$(id -u)" -ne 0 ]; then sudo_cmd="sudo"; fi
     export DEBIAN_FRONTEND=noninteractive
-    $sudo_cmd apt-get update -qq
-    $sudo_cmd apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 >/dev/null
+    if ! { $sudo_cmd apt-get update -qq &&
+        $sudo_cmd apt-get install -y -qq --no-install-recommends mesa-vulkan-drivers libvulkan1 >/dev/null; }; then
+        setup_fail "episervo: installing mesa-vulkan-drivers and libvulkan1 failed" || return 1 2>/dev/null || exit 1
+    fi
 fi
 
 # lavapipe compiles every shader on first dispatch; keep its cache where we may write.
