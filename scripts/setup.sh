@@ -12,7 +12,7 @@ setup_fail() {
 }
 
 if ! command -v cargo >/dev/null 2>&1; then
-    setup_fail "episervo needs a Rust toolchain (cargo, rustc >= 1.87); install it with rustup." || return 1 2>/dev/null || exit 1
+    setup_fail "episervo needs a Rust toolchain (cargo, rustc >= 1.89); install it with rustup." || return 1 2>/dev/null || exit 1
 fi
 
 have_vulkan_driver() {

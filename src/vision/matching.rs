@@ -94,6 +94,11 @@ impl DesiredWords {
     }
 }
 
+/// Instruction-set paths of [`scan_body`].
+const PORTABLE: u8 = 0;
+const AVX2: u8 = 1;
+const AVX512: u8 = 2;
+
 /// Best (distance, query) per desired descriptor, lowest query among equals.
 struct Column {
     distance: Vec<u32>,
@@ -123,9 +128,10 @@ impl Column {
 
 /// One pass over queries × desired, a row of distances at a time: forward best two per query,
 /// and the column minima for the mutual check (queries come in ascending order, and strict `<`
-/// keeps the lowest query index among equals). `USE_AVX2` only picks how distances are computed.
+/// keeps the lowest query index among equals). `PATH` only picks how distances are computed
+/// ([`PORTABLE`], [`AVX2`], [`AVX512`]).
 #[inline(always)]
-fn scan_body<const USE_AVX2: bool>(
+fn scan_body<const PATH: u8>(
     queries: &[Wide],
     first_query: u32,
     desired: &DesiredWords,
@@ -136,11 +142,12 @@ fn scan_body<const USE_AVX2: bool>(
     for (qi, q) in queries.iter().enumerate() {
         let query_index = first_query + qi as u32;
         #[cfg(target_arch = "x86_64")]
-        let best = if USE_AVX2 {
-            // SAFETY: USE_AVX2 is true only in `scan_avx2`, called after detecting AVX2.
-            unsafe { row_avx2(q, query_index, desired, &mut row, column) }
-        } else {
-            row_portable(q, query_index, desired, &mut row, column)
+        let best = match PATH {
+            // SAFETY: PATH is AVX512 only in `scan_avx512` and AVX2 only in `scan_avx2`, each
+            // called after detecting its instruction set.
+            AVX512 => unsafe { row_avx512(q, query_index, desired, &mut row, column) },
+            AVX2 => unsafe { row_avx2(q, query_index, desired, &mut row, column) },
+            _ => row_portable(q, query_index, desired, &mut row, column),
         };
         #[cfg(not(target_arch = "x86_64"))]
         let best = row_portable(q, query_index, desired, &mut row, column);
@@ -149,13 +156,21 @@ fn scan_body<const USE_AVX2: bool>(
             desired.groups.as_deref(),
             groups_at(&desired.groups, pair.index),
         ) {
-            // The second best comes from outside the best's same-point group.
-            pair.second = row
-                .iter()
-                .zip(groups)
-                .map(|(&d, &gj)| if gj == g { NO_SECOND } else { d })
-                .min()
-                .unwrap_or(NO_SECOND);
+            // The second best comes from outside the best's same-point group. It is at least
+            // the plain second smallest distance; when the first descriptor at that distance
+            // is outside the group (the usual case) it is exactly that, else a full pass.
+            let candidate = pair.second;
+            let quick = candidate != pair.best
+                && candidate < NO_SECOND
+                && first_index_of(&row, candidate).is_some_and(|j| groups[j] != g);
+            if !quick {
+                pair.second = row
+                    .iter()
+                    .zip(groups)
+                    .map(|(&d, &gj)| if gj == g { NO_SECOND } else { d })
+                    .min()
+                    .unwrap_or(NO_SECOND);
+            }
         }
         out.push(pair);
     }
@@ -193,6 +208,16 @@ fn row_portable(
     row.iter().copied().min().unwrap_or(NO_SECOND)
 }
 
+/// The first index of `value` in `row`, a block at a time (the block test vectorises).
+#[inline(always)]
+fn first_index_of(row: &[u32], value: u32) -> Option<usize> {
+    let k = row
+        .chunks(BLOCK)
+        .position(|c| c.iter().fold(false, |hit, &d| hit | (d == value)))?;
+    let offset = row[k * BLOCK..].iter().position(|&d| d == value)?;
+    Some(k * BLOCK + offset)
+}
+
 /// Best two of a row whose minimum is `best`: the first index of the minimum, and the second
 /// smallest distance of the multiset (`best` again when it is tied).
 #[inline(always)]
@@ -202,19 +227,11 @@ fn best_two(row: &[u32], best: u32) -> BestTwo {
         ties += u32::from(d == best);
         above = above.min(if d == best { NO_SECOND } else { d });
     }
-    // First index of the minimum, a block at a time (the block test vectorises).
-    let block = row
-        .chunks(BLOCK)
-        .position(|c| c.iter().fold(false, |hit, &d| hit | (d == best)));
-    let Some(k) = block else {
+    let Some(index) = first_index_of(row, best) else {
         return BestTwo::default();
     };
-    let offset = row[k * BLOCK..]
-        .iter()
-        .position(|&d| d == best)
-        .unwrap_or(0);
     BestTwo {
-        index: (k * BLOCK + offset) as u32,
+        index: index as u32,
         best,
         second: if ties >= 2 { best } else { above },
     }
@@ -305,6 +322,69 @@ fn row_avx2(
     }
 }
 
+/// [`row_avx2`] with AVX-512's 64-bit popcount (VPOPCNTQ): the four words of 8 desired
+/// descriptors are counted and summed in one 512-bit register, then narrowed to 8 u32 lanes in
+/// desired order; the column update is the AVX2 one.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vpopcntdq,avx2,popcnt")]
+fn row_avx512(
+    q: &Wide,
+    query_index: u32,
+    desired: &DesiredWords,
+    row: &mut [u32],
+    column: &mut Column,
+) -> u32 {
+    // SAFETY: every 512-bit load covers exactly 8 u64 and every 256-bit access exactly 8 u32
+    // (unaligned access is what loadu/storeu are for); the caller checked the features.
+    #[allow(unused_unsafe)]
+    unsafe {
+        use std::arch::x86_64::*;
+        let n = row.len();
+        let w = &desired.words;
+        let qv = q.map(|x| _mm512_set1_epi64(x as i64));
+        let query_v = _mm256_set1_epi32(query_index as i32);
+        let mut min_v = _mm256_set1_epi32(NO_SECOND as i32);
+        let mut j = 0;
+        while j + 8 <= n {
+            let mut acc = _mm512_setzero_si512();
+            for (k, qk) in qv.iter().enumerate() {
+                let words: &[u64] = &w[k][j..j + 8];
+                let d = _mm512_loadu_si512(words.as_ptr().cast());
+                acc = _mm512_add_epi64(acc, _mm512_popcnt_epi64(_mm512_xor_si512(d, *qk)));
+            }
+            let dist = _mm512_cvtepi64_epi32(acc);
+            min_v = _mm256_min_epi32(min_v, dist);
+            let out = &mut row[j..j + 8];
+            let cd_slice = &mut column.distance[j..j + 8];
+            let cq_slice = &mut column.query[j..j + 8];
+            _mm256_storeu_si256(out.as_mut_ptr().cast(), dist);
+            let cd = _mm256_loadu_si256(cd_slice.as_ptr().cast());
+            let cq = _mm256_loadu_si256(cq_slice.as_ptr().cast());
+            let better = _mm256_cmpgt_epi32(cd, dist);
+            _mm256_storeu_si256(cd_slice.as_mut_ptr().cast(), _mm256_min_epi32(cd, dist));
+            let cq = _mm256_blendv_epi8(cq, query_v, better);
+            _mm256_storeu_si256(cq_slice.as_mut_ptr().cast(), cq);
+            j += 8;
+        }
+        let mut lanes = [0u32; 8];
+        _mm256_storeu_si256(lanes.as_mut_ptr().cast(), min_v);
+        let mut best = lanes.iter().copied().min().unwrap_or(NO_SECOND);
+        for k in j..n {
+            let d = (q[0] ^ w[0][k]).count_ones()
+                + (q[1] ^ w[1][k]).count_ones()
+                + (q[2] ^ w[2][k]).count_ones()
+                + (q[3] ^ w[3][k]).count_ones();
+            row[k] = d;
+            best = best.min(d);
+            if d < column.distance[k] {
+                column.distance[k] = d;
+                column.query[k] = query_index;
+            }
+        }
+        best
+    }
+}
+
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2,popcnt")]
 fn scan_avx2(
@@ -313,7 +393,18 @@ fn scan_avx2(
     desired: &DesiredWords,
     column: &mut Column,
 ) -> Vec<BestTwo> {
-    scan_body::<true>(queries, first_query, desired, column)
+    scan_body::<AVX2>(queries, first_query, desired, column)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512vpopcntdq,avx2,popcnt")]
+fn scan_avx512(
+    queries: &[Wide],
+    first_query: u32,
+    desired: &DesiredWords,
+    column: &mut Column,
+) -> Vec<BestTwo> {
+    scan_body::<AVX512>(queries, first_query, desired, column)
 }
 
 #[cfg(target_arch = "x86_64")]
@@ -324,7 +415,7 @@ fn scan_popcnt(
     desired: &DesiredWords,
     column: &mut Column,
 ) -> Vec<BestTwo> {
-    scan_body::<false>(queries, first_query, desired, column)
+    scan_body::<PORTABLE>(queries, first_query, desired, column)
 }
 
 /// [`scan_body`] compiled for the best instruction set the CPU has (same result on each).
@@ -336,6 +427,14 @@ fn scan(
 ) -> Vec<BestTwo> {
     #[cfg(target_arch = "x86_64")]
     {
+        if std::arch::is_x86_feature_detected!("avx512f")
+            && std::arch::is_x86_feature_detected!("avx512vpopcntdq")
+            && std::arch::is_x86_feature_detected!("avx2")
+            && std::arch::is_x86_feature_detected!("popcnt")
+        {
+            // SAFETY: the CPU was just checked to support all four.
+            return unsafe { scan_avx512(queries, first_query, desired, column) };
+        }
         if std::arch::is_x86_feature_detected!("avx2")
             && std::arch::is_x86_feature_detected!("popcnt")
         {
@@ -347,7 +446,7 @@ fn scan(
             return unsafe { scan_popcnt(queries, first_query, desired, column) };
         }
     }
-    scan_body::<false>(queries, first_query, desired, column)
+    scan_body::<PORTABLE>(queries, first_query, desired, column)
 }
 
 /// Queries per parallel chunk; results do not depend on it.
@@ -787,9 +886,37 @@ mod tests {
             let mut col_a = Column::new(nd);
             let mut col_b = Column::new(nd);
             let a = scan(&queries, 0, &train, &mut col_a);
-            let b = scan_body::<false>(&queries, 0, &train, &mut col_b);
+            let b = scan_body::<PORTABLE>(&queries, 0, &train, &mut col_b);
             assert_eq!(a, b, "{nq}x{nd}");
-            assert_eq!((col_a.distance, col_a.query), (col_b.distance, col_b.query));
+            assert_eq!(
+                (&col_a.distance, &col_a.query),
+                (&col_b.distance, &col_b.query)
+            );
+            // Each vector path this CPU has, on its own.
+            #[cfg(target_arch = "x86_64")]
+            for (name, present, path) in [
+                ("avx2", std::arch::is_x86_feature_detected!("avx2"), AVX2),
+                (
+                    "avx512",
+                    std::arch::is_x86_feature_detected!("avx512f")
+                        && std::arch::is_x86_feature_detected!("avx512vpopcntdq"),
+                    AVX512,
+                ),
+            ] {
+                if !present {
+                    continue;
+                }
+                let mut col = Column::new(nd);
+                // SAFETY: the instruction set was just detected.
+                let got = unsafe {
+                    match path {
+                        AVX512 => scan_avx512(&queries, 0, &train, &mut col),
+                        _ => scan_avx2(&queries, 0, &train, &mut col),
+                    }
+                };
+                assert_eq!(got, b, "{name} {nq}x{nd}");
+                assert_eq!((&col.distance, &col.query), (&col_b.distance, &col_b.query));
+            }
         }
     }
 }
