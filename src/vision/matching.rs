@@ -290,36 +290,79 @@ fn row_avx2(
             // u32 lanes a0 b0 a1 b1 a2 b2 a3 b3 → a0..a3 b0..b3 (desired order).
             let packed = _mm256_or_si256(sums[0], _mm256_slli_epi64(sums[1], 32));
             let dist = _mm256_permutevar8x32_epi32(packed, order);
-            min_v = _mm256_min_epi32(min_v, dist);
-            let out = &mut row[j..j + 8];
-            let cd_slice = &mut column.distance[j..j + 8];
-            let cq_slice = &mut column.query[j..j + 8];
-            _mm256_storeu_si256(out.as_mut_ptr().cast(), dist);
-            let cd = _mm256_loadu_si256(cd_slice.as_ptr().cast());
-            let cq = _mm256_loadu_si256(cq_slice.as_ptr().cast());
-            let better = _mm256_cmpgt_epi32(cd, dist);
-            _mm256_storeu_si256(cd_slice.as_mut_ptr().cast(), _mm256_min_epi32(cd, dist));
-            let cq = _mm256_blendv_epi8(cq, query_v, better);
-            _mm256_storeu_si256(cq_slice.as_mut_ptr().cast(), cq);
+            store_eight(dist, j, query_v, row, column, &mut min_v);
             j += 8;
         }
-        let mut lanes = [0u32; 8];
-        _mm256_storeu_si256(lanes.as_mut_ptr().cast(), min_v);
-        let mut best = lanes.iter().copied().min().unwrap_or(NO_SECOND);
-        for k in j..n {
-            let d = (q[0] ^ w[0][k]).count_ones()
-                + (q[1] ^ w[1][k]).count_ones()
-                + (q[2] ^ w[2][k]).count_ones()
-                + (q[3] ^ w[3][k]).count_ones();
-            row[k] = d;
-            best = best.min(d);
-            if d < column.distance[k] {
-                column.distance[k] = d;
-                column.query[k] = query_index;
-            }
-        }
-        best
+        finish_row(q, query_index, desired, row, column, j, min_v)
     }
+}
+
+/// The vector paths' step after 8 distances at `j` (desired order): store them in the row,
+/// fold them into the running minimum, and update the column minima (a lower query index
+/// wins ties: `>` keeps the earlier one).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[inline]
+fn store_eight(
+    dist: std::arch::x86_64::__m256i,
+    j: usize,
+    query_v: std::arch::x86_64::__m256i,
+    row: &mut [u32],
+    column: &mut Column,
+    min_v: &mut std::arch::x86_64::__m256i,
+) {
+    // SAFETY: each access covers exactly 8 u32 of a slice of that length; AVX2 is enabled.
+    #[allow(unused_unsafe)]
+    unsafe {
+        use std::arch::x86_64::*;
+        *min_v = _mm256_min_epi32(*min_v, dist);
+        let out = &mut row[j..j + 8];
+        let cd_slice = &mut column.distance[j..j + 8];
+        let cq_slice = &mut column.query[j..j + 8];
+        _mm256_storeu_si256(out.as_mut_ptr().cast(), dist);
+        let cd = _mm256_loadu_si256(cd_slice.as_ptr().cast());
+        let cq = _mm256_loadu_si256(cq_slice.as_ptr().cast());
+        let better = _mm256_cmpgt_epi32(cd, dist);
+        _mm256_storeu_si256(cd_slice.as_mut_ptr().cast(), _mm256_min_epi32(cd, dist));
+        let cq = _mm256_blendv_epi8(cq, query_v, better);
+        _mm256_storeu_si256(cq_slice.as_mut_ptr().cast(), cq);
+    }
+}
+
+/// The vector paths' end of a row: the minimum of the vector lanes and of the scalar tail
+/// `j..`, which is scored and folded into the column here.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,popcnt")]
+fn finish_row(
+    q: &Wide,
+    query_index: u32,
+    desired: &DesiredWords,
+    row: &mut [u32],
+    column: &mut Column,
+    j: usize,
+    min_v: std::arch::x86_64::__m256i,
+) -> u32 {
+    let mut lanes = [0u32; 8];
+    // SAFETY: `lanes` is exactly 32 bytes; AVX2 is enabled.
+    #[allow(unused_unsafe)]
+    unsafe {
+        std::arch::x86_64::_mm256_storeu_si256(lanes.as_mut_ptr().cast(), min_v);
+    }
+    let w = &desired.words;
+    let mut best = lanes.iter().copied().min().unwrap_or(NO_SECOND);
+    for k in j..row.len() {
+        let d = (q[0] ^ w[0][k]).count_ones()
+            + (q[1] ^ w[1][k]).count_ones()
+            + (q[2] ^ w[2][k]).count_ones()
+            + (q[3] ^ w[3][k]).count_ones();
+        row[k] = d;
+        best = best.min(d);
+        if d < column.distance[k] {
+            column.distance[k] = d;
+            column.query[k] = query_index;
+        }
+    }
+    best
 }
 
 /// [`row_avx2`] with AVX-512's 64-bit popcount (VPOPCNTQ): the four words of 8 desired
@@ -353,35 +396,10 @@ fn row_avx512(
                 acc = _mm512_add_epi64(acc, _mm512_popcnt_epi64(_mm512_xor_si512(d, *qk)));
             }
             let dist = _mm512_cvtepi64_epi32(acc);
-            min_v = _mm256_min_epi32(min_v, dist);
-            let out = &mut row[j..j + 8];
-            let cd_slice = &mut column.distance[j..j + 8];
-            let cq_slice = &mut column.query[j..j + 8];
-            _mm256_storeu_si256(out.as_mut_ptr().cast(), dist);
-            let cd = _mm256_loadu_si256(cd_slice.as_ptr().cast());
-            let cq = _mm256_loadu_si256(cq_slice.as_ptr().cast());
-            let better = _mm256_cmpgt_epi32(cd, dist);
-            _mm256_storeu_si256(cd_slice.as_mut_ptr().cast(), _mm256_min_epi32(cd, dist));
-            let cq = _mm256_blendv_epi8(cq, query_v, better);
-            _mm256_storeu_si256(cq_slice.as_mut_ptr().cast(), cq);
+            store_eight(dist, j, query_v, row, column, &mut min_v);
             j += 8;
         }
-        let mut lanes = [0u32; 8];
-        _mm256_storeu_si256(lanes.as_mut_ptr().cast(), min_v);
-        let mut best = lanes.iter().copied().min().unwrap_or(NO_SECOND);
-        for k in j..n {
-            let d = (q[0] ^ w[0][k]).count_ones()
-                + (q[1] ^ w[1][k]).count_ones()
-                + (q[2] ^ w[2][k]).count_ones()
-                + (q[3] ^ w[3][k]).count_ones();
-            row[k] = d;
-            best = best.min(d);
-            if d < column.distance[k] {
-                column.distance[k] = d;
-                column.query[k] = query_index;
-            }
-        }
-        best
+        finish_row(q, query_index, desired, row, column, j, min_v)
     }
 }
 
