@@ -206,12 +206,7 @@ impl episervo::geometry::HypothesisScorer for FullScorer {
         rejection: &episervo::geometry::scorer::EarlyRejection,
     ) -> episervo::Result<Vec<episervo::geometry::HypothesisScore>> {
         let (scores, counts) = self.0.score_with_block_counts(kind, models, threshold_px)?;
-        let blocks = counts.len() / models.len().max(1);
-        Ok(scores
-            .into_iter()
-            .enumerate()
-            .map(|(i, s)| rejection.apply(s, &counts[i * blocks..(i + 1) * blocks]))
-            .collect())
+        Ok(rejection.apply_all(scores, &counts))
     }
     fn name(&self) -> &'static str {
         "full"

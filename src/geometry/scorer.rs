@@ -153,6 +153,17 @@ impl EarlyRejection {
         self.min_inliers.iter().all(|&m| m == 0)
     }
 
+    /// [`apply`](Self::apply) to every score of a batch, with the counts laid out as
+    /// [`HypothesisScorer::score_with_block_counts`] returns them.
+    pub fn apply_all(&self, scores: Vec<HypothesisScore>, counts: &[u32]) -> Vec<HypothesisScore> {
+        let blocks = counts.len() / scores.len().max(1);
+        scores
+            .into_iter()
+            .enumerate()
+            .map(|(i, s)| self.apply(s, &counts[i * blocks..(i + 1) * blocks]))
+            .collect()
+    }
+
     /// The test applied to a full score and its per-block inlier counts (`counts[k]`: inliers
     /// in block k): what a scorer that stops at the rejection reports.
     pub fn apply(&self, score: HypothesisScore, counts: &[u32]) -> HypothesisScore {
@@ -894,9 +905,7 @@ mod tests {
             .score_with_block_counts(ModelKind::Fundamental, &models, 1.0)
             .unwrap();
         let blocks = n / REJECTION_BLOCK;
-        let want: Vec<HypothesisScore> = (0..models.len())
-            .map(|i| test.apply(full[i], &counts[i * blocks..(i + 1) * blocks]))
-            .collect();
+        let want = test.apply_all(full.clone(), &counts);
         let rejected = want.iter().filter(|w| w.cost == REJECTED).count();
         assert!(rejected > 100 && rejected < 200, "{rejected} rejected");
         let got = s

@@ -222,12 +222,7 @@ impl HypothesisScorer for GpuScorer {
             return self.score(kind, models, threshold_px);
         }
         let (scores, counts) = self.dispatch(kind, models, threshold_px, true)?;
-        let blocks = self.count as usize / REJECTION_BLOCK;
-        Ok(scores
-            .into_iter()
-            .enumerate()
-            .map(|(i, s)| rejection.apply(s, &counts[i * blocks..(i + 1) * blocks]))
-            .collect())
+        Ok(rejection.apply_all(scores, &counts))
     }
 
     fn score_with_block_counts(
