@@ -5,24 +5,7 @@
 // 8 threads per keypoint, one per output word; a workgroup of 64 serves 8 keypoints. Reads,
 // the level index and the angle bin are clamped exactly as in the CPU reference
 // (src/vision/descriptor.rs).
-
-struct Keypoint {
-    x: u32,
-    y: u32,
-    level: u32,
-    score: u32,
-    sub_x: i32,
-    sub_y: i32,
-    angle_bin: u32,
-    pad: u32,
-}
-
-struct Level {
-    width: u32,
-    height: u32,
-    offset: u32,
-    pad: u32,
-}
+// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
 
 const WORDS: u32 = 8u;
 const TESTS: u32 = 256u;

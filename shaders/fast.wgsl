@@ -7,26 +7,9 @@
 // lavapipe runs invocations 8 to a SIMD batch and executes both sides of a branch under a
 // mask, so code behind a rarely true condition costs as if always true: keep per-pixel kernels
 // short and straight, and run rare work where every lane has some.
+// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
 
 const EDGE: u32 = 19u;
-
-struct Level {
-    width: u32,
-    height: u32,
-    offset: u32,
-    pad: u32,
-}
-
-struct Keypoint {
-    x: u32,
-    y: u32,
-    level: u32,
-    score: u32,
-    sub_x: i32,
-    sub_y: i32,
-    angle_bin: u32,
-    pad: u32,
-}
 
 struct Params {
     n_levels: u32,

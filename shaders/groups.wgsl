@@ -1,17 +1,7 @@
 // Same-point group labels of selected keypoints (semantics in src/vision/select.rs,
 // `same_point_groups`): one thread per keypoint; keypoints are ordered by level, so the
 // candidates on the next finer level sit just before the keypoint's own level.
-
-struct DetectLevel {
-    width: u32,
-    height: u32,
-    offset: u32,
-    slot_base: u32,
-    cells_x: u32,
-    cells_y: u32,
-    budget: u32,
-    pad: u32,
-}
+// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
 
 struct Params {
     n_levels: u32,
@@ -22,17 +12,6 @@ struct Params {
     total_slots: u32,
     duplicate_radius2: u32,
     pad1: u32,
-}
-
-struct Keypoint {
-    x: u32,
-    y: u32,
-    level: u32,
-    score: u32,
-    sub_x: i32,
-    sub_y: i32,
-    angle_bin: u32,
-    pad: u32,
 }
 
 @group(0) @binding(0) var<storage, read> keypoints: array<Keypoint>;

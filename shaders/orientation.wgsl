@@ -6,24 +6,7 @@
 // lanes meet in workgroup atomics (integer sums: order does not change the result).
 // Reads are clamped to the level, so a bad keypoint cannot read out of it; the CPU reference
 // clamps identically (src/vision/orientation.rs).
-
-struct Keypoint {
-    x: u32,
-    y: u32,
-    level: u32,
-    score: u32,
-    sub_x: i32,
-    sub_y: i32,
-    angle_bin: u32,
-    pad: u32,
-}
-
-struct Level {
-    width: u32,
-    height: u32,
-    offset: u32,
-    pad: u32,
-}
+// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
 
 const RADIUS: i32 = 15;
 const LANES: u32 = 32u;

@@ -2,13 +2,7 @@
 // precomputed on the host), then a 7x7 binomial smoothing of every level (clamped borders,
 // separable with exact row sums, one rounding). Integer arithmetic only, so the CPU reference in src/vision/pyramid.rs agrees
 // bit for bit. One u32 (0..255) per pixel; levels packed at Level.offset.
-
-struct Level {
-    width: u32,
-    height: u32,
-    offset: u32,
-    pad: u32,
-}
+// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
 
 struct Step {
     level: u32,

@@ -4,17 +4,7 @@
 // each slot among its level's slots by (score desc, y, x) and counts, `plan` (one invocation)
 // turns counts and histograms into per-level quotas and output bases, `emit` writes each kept
 // slot at base + rank. Atomics only add or take maxima, so the result does not depend on order.
-
-struct DetectLevel {
-    width: u32,
-    height: u32,
-    offset: u32,
-    slot_base: u32,
-    cells_x: u32,
-    cells_y: u32,
-    budget: u32,
-    pad: u32,
-}
+// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
 
 struct Params {
     n_levels: u32,
@@ -25,17 +15,6 @@ struct Params {
     total_slots: u32,
     pad0: u32,
     pad1: u32,
-}
-
-struct Keypoint {
-    x: u32,
-    y: u32,
-    level: u32,
-    score: u32,
-    sub_x: i32,
-    sub_y: i32,
-    angle_bin: u32,
-    pad: u32,
 }
 
 const EMPTY: u32 = 0xffffffffu;

@@ -11,7 +11,14 @@ fn every_shader_validates_with_naga() {
         if path.extension().and_then(|e| e.to_str()) != Some("wgsl") {
             continue;
         }
-        let source = std::fs::read_to_string(&path).expect("readable shader");
+        let body = std::fs::read_to_string(&path).expect("readable shader");
+        // Stages are loaded with the shared structs prepended (`wgsl_with_common!`); the
+        // prelude itself must validate alone too.
+        let source = if path.file_name() == Some(std::ffi::OsStr::new("common.wgsl")) {
+            body
+        } else {
+            format!("{}{body}", include_str!("../shaders/common.wgsl"))
+        };
         let module = naga::front::wgsl::parse_str(&source)
             .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));
         naga::valid::Validator::new(

@@ -171,7 +171,7 @@ impl DescriptorStage {
         let kernel = Kernel::new(
             ctx,
             "descriptor",
-            include_str!("../../shaders/descriptor.wgsl"),
+            wgsl_with_common!("descriptor.wgsl"),
             "main",
         )?;
         let pattern = gpu::upload(ctx, "descriptor pattern", &pattern.rotated_table());

@@ -229,7 +229,7 @@ impl OrientationStage {
         let kernel = Kernel::new(
             ctx,
             "orientation",
-            include_str!("../../shaders/orientation.wgsl"),
+            wgsl_with_common!("orientation.wgsl"),
             "main",
         )?;
         let directions = gpu::upload(ctx, "orientation directions", &direction_table());

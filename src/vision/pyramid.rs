@@ -350,7 +350,7 @@ pub struct PyramidStage {
     smooth_columns: Kernel,
 }
 
-const SHADER: &str = include_str!("../../shaders/pyramid.wgsl");
+const SHADER: &str = wgsl_with_common!("pyramid.wgsl");
 
 /// A bind group with `buffers[i].1` at binding `buffers[i].0` of `kernel`'s group 0.
 pub(crate) fn bind_at(

@@ -347,9 +347,9 @@ pub struct DetectStage {
     groups: Kernel,
 }
 
-const FAST_SHADER: &str = include_str!("../../shaders/fast.wgsl");
-const SELECT_SHADER: &str = include_str!("../../shaders/select.wgsl");
-const GROUPS_SHADER: &str = include_str!("../../shaders/groups.wgsl");
+const FAST_SHADER: &str = wgsl_with_common!("fast.wgsl");
+const SELECT_SHADER: &str = wgsl_with_common!("select.wgsl");
+const GROUPS_SHADER: &str = wgsl_with_common!("groups.wgsl");
 
 /// A 2-D grid of 64-wide workgroups covering `n` items (stays under the per-dimension limit).
 fn slot_groups(n: u32) -> [u32; 3] {
