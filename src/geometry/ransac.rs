@@ -193,6 +193,44 @@ struct Hypothesis {
     index: usize,
 }
 
+/// The oriented epipolar constraint (Chum, Werner & Matas 2004): for a real scene in front of
+/// both cameras, (e_d × x_d) · (F x_c) has the same sign for every correspondence. A 7-point
+/// root that violates it on its own sample cannot be the true F, so it is not scored. (The
+/// Hartley normalisation scales by a positive factor, which keeps the signs.)
+fn oriented_consistently(
+    f: &Matrix3<f64>,
+    current: &[[f64; 2]; 7],
+    desired: &[[f64; 2]; 7],
+) -> bool {
+    // e_d spans the left null space of F: the cross product of two columns, the pair with the
+    // largest cross product for accuracy.
+    let cols = [f.column(0), f.column(1), f.column(2)];
+    let mut e = cols[0].cross(&cols[1]);
+    for (a, b) in [(0, 2), (1, 2)] {
+        let other = cols[a].cross(&cols[b]);
+        if other.norm_squared() > e.norm_squared() {
+            e = other;
+        }
+    }
+    if !(e.norm_squared() > 0.0) {
+        return true;
+    }
+    let mut sign = 0.0;
+    for (c, d) in current.iter().zip(desired) {
+        let l = f * nalgebra::Vector3::new(c[0], c[1], 1.0);
+        let v = e.cross(&nalgebra::Vector3::new(d[0], d[1], 1.0)).dot(&l);
+        if v == 0.0 {
+            continue;
+        }
+        if sign == 0.0 {
+            sign = v.signum();
+        } else if v.signum() != sign {
+            return false;
+        }
+    }
+    true
+}
+
 /// The minimal sample of hypothesis `index`: a function of (seed, index) alone.
 fn minimal_sample(seed: u64, index: usize, kind: ModelKind, n: usize) -> [usize; 7] {
     let mut rng = CounterRng::new(seed, index as u64);
@@ -328,6 +366,9 @@ impl Fit<'_> {
                     let c: [[f64; 2]; 7] = std::array::from_fn(|k| pc[sample[k]]);
                     let d: [[f64; 2]; 7] = std::array::from_fn(|k| pd[sample[k]]);
                     for f in seven_point_raw(&c, &d) {
+                        if !oriented_consistently(&f, &c, &d) {
+                            continue;
+                        }
                         if let Some(model) =
                             normalize_frobenius(&(nd.transform.transpose() * f * nc.transform))
                         {
