@@ -82,7 +82,7 @@ pub fn run(args: MatchArgs) -> Result<()> {
         println!(
             "backend {} ({}), keypoints {} / {}, matches {}",
             result.backend,
-            result.adapter.as_deref().unwrap_or("no adapter"),
+            result.adapter.as_deref().unwrap_or("no GPU kernels"),
             result.keypoints_current,
             result.keypoints_desired,
             result.matches.len()
