@@ -19,7 +19,7 @@ use super::degeneracy::{
     fundamental_from_plane_and_parallax, is_rotation_homography, refine_homography, sample_plane,
 };
 use super::distances::transfer_error_sq;
-use super::epipole::{epipole_current, epipole_desired};
+use super::epipole::{epipole_current, epipole_desired, null_vector_rank2};
 use super::fundamental::{eight_point, seven_point_raw};
 use super::gold_standard::refine_fundamental;
 use super::homography::{dlt, four_point_raw};
@@ -202,19 +202,10 @@ fn oriented_consistently(
     current: &[[f64; 2]; 7],
     desired: &[[f64; 2]; 7],
 ) -> bool {
-    // e_d spans the left null space of F: the cross product of two columns, the pair with the
-    // largest cross product for accuracy.
-    let cols = [f.column(0), f.column(1), f.column(2)];
-    let mut e = cols[0].cross(&cols[1]);
-    for (a, b) in [(0, 2), (1, 2)] {
-        let other = cols[a].cross(&cols[b]);
-        if other.norm_squared() > e.norm_squared() {
-            e = other;
-        }
-    }
-    if !(e.norm_squared() > 0.0) {
+    // e_d spans the left null space of F (the null vector of Fᵀ).
+    let Some(e) = null_vector_rank2(&f.transpose()) else {
         return true;
-    }
+    };
     let mut sign = 0.0;
     for (c, d) in current.iter().zip(desired) {
         let l = f * nalgebra::Vector3::new(c[0], c[1], 1.0);
@@ -239,11 +230,15 @@ fn minimal_sample(seed: u64, index: usize, kind: ModelKind, n: usize) -> [usize;
     sample
 }
 
-/// A hypothesis scored ahead of its block, with its per-block inlier counts.
+/// Hypotheses a batch-preferring scorer scored ahead of their blocks: samples up to `end`
+/// (exclusive), each hypothesis with its exact score and the row of `counts` (per-block
+/// inlier counts, `per_row` each) that the early-rejection test is applied to later.
+#[derive(Default)]
 struct ScoredAhead {
-    hyp: Hypothesis,
-    score: HypothesisScore,
+    items: VecDeque<(Hypothesis, HypothesisScore, usize)>,
     counts: Vec<u32>,
+    per_row: usize,
+    end: usize,
 }
 
 /// Stream ids of the counter RNG, so that the RANSAC stages never share draws.
@@ -269,8 +264,7 @@ struct Fit<'a> {
     config: &'a RansacConfig,
     scorer: &'a mut dyn HypothesisScorer,
     timings: Timings,
-    /// End (exclusive sample index) of the samples scored ahead for a batch-preferring scorer.
-    ahead_end: usize,
+    ahead: ScoredAhead,
 }
 
 impl Fit<'_> {
@@ -406,6 +400,15 @@ impl Fit<'_> {
         out
     }
 
+    /// The hypotheses of samples `start..start + count` and their models, timed as sampling.
+    fn sample(&mut self, start: usize, count: usize) -> (Vec<Hypothesis>, Vec<Matrix3<f64>>) {
+        let t = Instant::now();
+        let hyps = self.hypotheses(start, count);
+        self.timings.sampling_ms += ms(t);
+        let models = hyps.iter().map(|h| h.model).collect();
+        (hyps, models)
+    }
+
     /// The hypotheses of samples `start..end` (one selection block) with their scores under
     /// the early-rejection test `rejection`. A scorer that prefers large batches scores up to
     /// `batch_size` samples ahead, exactly and with per-block inlier counts, and the test is
@@ -418,45 +421,42 @@ impl Fit<'_> {
         limit: usize,
         bound: u64,
         rejection: &EarlyRejection,
-        ahead: &mut VecDeque<ScoredAhead>,
     ) -> Result<Vec<(Hypothesis, HypothesisScore)>> {
         if !self.scorer.prefers_large_batches() {
-            let t = Instant::now();
-            let hyps = self.hypotheses(start, end - start);
-            self.timings.sampling_ms += ms(t);
-            let models: Vec<Matrix3<f64>> = hyps.iter().map(|h| h.model).collect();
+            let (hyps, models) = self.sample(start, end - start);
             let scores = self.score_selecting(&models, bound, rejection)?;
             return Ok(hyps.into_iter().zip(scores).collect());
         }
-        if self.ahead_end < end {
+        if self.ahead.end < end {
             // Whole blocks, up to the batch size, not past the block in which the stopping
             // rule (as known now) ends the search.
             let block = self.config.block_size;
             let blocks = self.config.batch_size.div_ceil(block).max(1);
             let needed_blocks = (limit.max(end) - start).div_ceil(block);
             let stop = (start + blocks.min(needed_blocks) * block).min(self.config.max_iterations);
-            let t = Instant::now();
-            let hyps = self.hypotheses(start, stop - start);
-            self.timings.sampling_ms += ms(t);
-            let models: Vec<Matrix3<f64>> = hyps.iter().map(|h| h.model).collect();
+            let (hyps, models) = self.sample(start, stop - start);
             let (scores, counts) = self.score_ahead(&models)?;
-            let per = self.current.len() / REJECTION_BLOCK;
-            ahead.clear();
-            for (i, (hyp, score)) in hyps.into_iter().zip(scores).enumerate() {
-                ahead.push_back(ScoredAhead {
-                    hyp,
-                    score,
-                    counts: counts[i * per..(i + 1) * per].to_vec(),
-                });
-            }
-            self.ahead_end = stop;
+            self.ahead = ScoredAhead {
+                items: hyps
+                    .into_iter()
+                    .zip(scores)
+                    .enumerate()
+                    .map(|(row, (hyp, score))| (hyp, score, row))
+                    .collect(),
+                counts,
+                per_row: self.current.len() / REJECTION_BLOCK,
+                end: stop,
+            };
         }
+        let ahead = &mut self.ahead;
         let mut out = Vec::new();
-        while ahead.front().is_some_and(|a| a.hyp.index < end) {
-            if let Some(a) = ahead.pop_front() {
-                if a.hyp.index >= start {
-                    out.push((a.hyp, rejection.apply(a.score, &a.counts)));
-                }
+        while ahead.items.front().is_some_and(|(h, _, _)| h.index < end) {
+            let Some((hyp, score, row)) = ahead.items.pop_front() else {
+                break;
+            };
+            if hyp.index >= start {
+                let counts = &ahead.counts[row * ahead.per_row..(row + 1) * ahead.per_row];
+                out.push((hyp, rejection.apply(score, counts)));
             }
         }
         Ok(out)
@@ -739,7 +739,7 @@ pub fn estimate(
         config,
         scorer,
         timings: Timings::default(),
-        ahead_end: 0,
+        ahead: ScoredAhead::default(),
     };
     fit.timings.prepare_ms = ms(t);
     let n = current.len();
@@ -749,7 +749,6 @@ pub fn estimate(
     let mut lo_runs = 0u64;
     let mut needed = usize::MAX;
     let mut drawn = 0usize;
-    let mut ahead = VecDeque::new();
     let mut sprt = Sprt::new(kind);
     while drawn < needed.min(config.max_iterations) {
         let end = (drawn + config.block_size).min(config.max_iterations);
@@ -758,7 +757,7 @@ pub fn estimate(
         let bound = best_raw.unwrap_or(u64::MAX);
         let limit = needed.min(config.max_iterations);
         let rejection = sprt.test(n);
-        let scored = fit.block(drawn, end, limit, bound, &rejection, &mut ahead)?;
+        let scored = fit.block(drawn, end, limit, bound, &rejection)?;
         drawn = end;
         let scores: Vec<HypothesisScore> = scored.iter().map(|(_, s)| *s).collect();
         sprt.record_rejections(&scores);

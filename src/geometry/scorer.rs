@@ -139,10 +139,11 @@ impl EarlyRejection {
         }
         let lo = (delta / epsilon).ln();
         let hi = ((1.0 - delta) / (1.0 - epsilon)).ln();
+        let ln_a = a.ln();
         let min_inliers = (1..=points / REJECTION_BLOCK)
             .map(|k| {
                 let j = (k * REJECTION_BLOCK) as f64;
-                let x = (j * hi - a.ln()) / (hi - lo);
+                let x = (j * hi - ln_a) / (hi - lo);
                 x.ceil().clamp(0.0, j) as u32
             })
             .collect();
