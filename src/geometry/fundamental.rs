@@ -11,7 +11,9 @@ use nalgebra::Matrix3;
 use super::linalg::{
     mat3_from_row_major, normalize_frobenius, null_space_9, rank2_truncation, Scatter9,
 };
-use super::normalize::{dispatch_wide, monomials, support_centroids, Normalization, DEGREE, PAIR};
+use super::normalize::{
+    dispatch_wide, monomial_sums, monomials, support_centroids, Normalization, Sums, DEGREE, PAIR,
+};
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -137,11 +139,8 @@ fn epipolar_scatter(
     Some((Scatter9::from_upper(m), nc, nd))
 }
 
-/// The monomial sums and the sums of the distances to the centroids in both images.
-type Sums<const G: usize> = ([[f64; 6]; G], f64, f64);
-
-/// The pass of [`epipolar_scatter`] after the centroids: the 6×6 monomial sums and the sums of
-/// the distances to the centroids.
+/// The pass of [`epipolar_scatter`] after the centroids: the 6×6 monomial sums (desired
+/// monomials times current ones) and the sums of the distances to the centroids.
 #[inline(always)]
 fn epipolar_sums(
     current: &[[f64; 2]],
@@ -150,26 +149,9 @@ fn epipolar_sums(
     mc: [f64; 2],
     md: [f64; 2],
 ) -> Sums<6> {
-    let mut sums = [[0.0; 6]; 6];
-    let (mut dist_c, mut dist_d) = (0.0, 0.0);
-    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
-        let w = weights.map_or(1.0, |w| w[i]);
-        if !(w > 0.0) {
-            continue;
-        }
-        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
-        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
-        dist_c += (cx * cx + cy * cy).sqrt();
-        dist_d += (dx * dx + dy * dy).sqrt();
-        let cm = monomials(cx, cy);
-        let dm = monomials(dx, dy).map(|m| w * m);
-        for (row, &a) in sums.iter_mut().zip(&dm) {
-            for (s, &b) in row.iter_mut().zip(&cm) {
-                *s += a * b;
-            }
-        }
-    }
-    (sums, dist_c, dist_d)
+    monomial_sums(current, desired, weights, mc, md, |w, dx, dy| {
+        monomials(dx, dy).map(|m| w * m)
+    })
 }
 
 /// 7-point algorithm on exactly seven correspondences, in the coordinates given (the caller

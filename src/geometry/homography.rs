@@ -7,7 +7,9 @@
 use nalgebra::{Matrix3, Vector3};
 
 use super::linalg::{mat3_from_row_major, normalize_frobenius, null_space_9, Scatter9};
-use super::normalize::{dispatch_wide, monomials, support_centroids, Normalization, DEGREE, PAIR};
+use super::normalize::{
+    dispatch_wide, monomial_sums, support_centroids, Normalization, Sums, DEGREE, PAIR,
+};
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
 
@@ -138,9 +140,6 @@ fn homography_scatter(
     Some((Scatter9::from_upper(m), nc, nd))
 }
 
-/// The monomial sums and the sums of the distances to the centroids in both images.
-type Sums<const G: usize> = ([[f64; 6]; G], f64, f64);
-
 /// The pass of [`homography_scatter`] after the centroids: `sums[g][b]` = Σ w·g·monomial_b(c)
 /// for g = 1, x_d, y_d, x_d² + y_d², and the sums of the distances to the centroids.
 #[inline(always)]
@@ -151,27 +150,9 @@ fn homography_sums(
     mc: [f64; 2],
     md: [f64; 2],
 ) -> Sums<4> {
-    let mut sums = [[0.0; 6]; 4];
-    let (mut dist_c, mut dist_d) = (0.0, 0.0);
-    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
-        let w = weights.map_or(1.0, |w| w[i]);
-        if !(w > 0.0) {
-            continue;
-        }
-        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
-        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
-        let (rc, rd) = (cx * cx + cy * cy, dx * dx + dy * dy);
-        dist_c += rc.sqrt();
-        dist_d += rd.sqrt();
-        let cm = monomials(cx, cy);
-        let g = [w, w * dx, w * dy, w * rd];
-        for (row, &a) in sums.iter_mut().zip(&g) {
-            for (s, &b) in row.iter_mut().zip(&cm) {
-                *s += a * b;
-            }
-        }
-    }
-    (sums, dist_c, dist_d)
+    monomial_sums(current, desired, weights, mc, md, |w, dx, dy| {
+        [w, w * dx, w * dy, w * (dx * dx + dy * dy)]
+    })
 }
 
 /// Normalised 4-point homography on exactly four correspondences.

@@ -136,6 +136,42 @@ pub(crate) fn monomials(x: f64, y: f64) -> [f64; 6] {
     [x * x, x * y, x, y * y, y, 1.0]
 }
 
+/// The monomial sums and the sums of the distances to the centroids in both images.
+pub(crate) type Sums<const G: usize> = ([[f64; 6]; G], f64, f64);
+
+/// The solvers' pass after the centroids `mc`, `md`: over the used points (positive weight,
+/// or all), the sums of the distances to the centroids and `sums[g][b]` = Σ factors_g ·
+/// monomial_b(c), with `factors(w, dx, dy)` of the weight and the centred desired point.
+#[inline(always)]
+pub(crate) fn monomial_sums<const G: usize>(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    weights: Option<&[f64]>,
+    mc: [f64; 2],
+    md: [f64; 2],
+    factors: impl Fn(f64, f64, f64) -> [f64; G],
+) -> Sums<G> {
+    let mut sums = [[0.0; 6]; G];
+    let (mut dist_c, mut dist_d) = (0.0, 0.0);
+    for (i, (c, d)) in current.iter().zip(desired).enumerate() {
+        let w = weights.map_or(1.0, |w| w[i]);
+        if !(w > 0.0) {
+            continue;
+        }
+        let (cx, cy) = (c[0] - mc[0], c[1] - mc[1]);
+        let (dx, dy) = (d[0] - md[0], d[1] - md[1]);
+        dist_c += (cx * cx + cy * cy).sqrt();
+        dist_d += (dx * dx + dy * dy).sqrt();
+        let cm = monomials(cx, cy);
+        for (row, &a) in sums.iter_mut().zip(&factors(w, dx, dy)) {
+            for (s, &b) in row.iter_mut().zip(&cm) {
+                *s += a * b;
+            }
+        }
+    }
+    (sums, dist_c, dist_d)
+}
+
 /// Index into [`monomials`] of aᵢaₖ.
 pub(crate) const PAIR: [[usize; 3]; 3] = [[0, 1, 2], [1, 3, 4], [2, 4, 5]];
 
