@@ -2,7 +2,8 @@
 // (`vision::wgsl_with_common!`) and in tests/shaders.rs, so that their layout lives in one
 // place. Each mirrors a #[repr(C)] Rust struct: `Level` the per-level entry of the packed
 // pyramid (src/vision/pyramid.rs), `Keypoint` vision::types::Keypoint, `DetectLevel` the
-// per-level detection entry (src/vision/select.rs).
+// per-level detection entry and `DetectParams` the uniforms of the FAST, selection and
+// same-point kernels (both src/vision/select.rs).
 
 struct Level {
     width: u32,
@@ -33,3 +34,13 @@ struct DetectLevel {
     pad: u32,
 }
 
+struct DetectParams {
+    n_levels: u32,
+    threshold: u32,
+    cell_size: u32,
+    per_cell: u32,
+    max_features: u32,
+    total_slots: u32,
+    duplicate_radius2: u32,
+    pad: u32,
+}

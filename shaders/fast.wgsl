@@ -7,24 +7,13 @@
 // lavapipe runs invocations 8 to a SIMD batch and executes both sides of a branch under a
 // mask, so code behind a rarely true condition costs as if always true: keep per-pixel kernels
 // short and straight, and run rare work where every lane has some.
-// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
+// `Level`, `Keypoint`, `DetectLevel`, `DetectParams`: shaders/common.wgsl, prepended at load.
 
 const EDGE: u32 = 19u;
 
-struct Params {
-    n_levels: u32,
-    threshold: u32,
-    cell_size: u32,
-    per_cell: u32,
-    max_features: u32,
-    total_slots: u32,
-    pad0: u32,
-    pad1: u32,
-}
-
 @group(0) @binding(0) var<storage, read> raw: array<u32>;
 @group(0) @binding(1) var<storage, read> levels: array<Level>;
-@group(0) @binding(2) var<uniform> params: Params;
+@group(0) @binding(2) var<uniform> params: DetectParams;
 @group(0) @binding(3) var<storage, read_write> scores: array<u32>;
 @group(0) @binding(4) var<storage, read_write> suppressed: array<u32>;
 @group(0) @binding(5) var<storage, read_write> keypoints: array<Keypoint>;

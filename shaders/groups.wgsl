@@ -1,22 +1,11 @@
 // Same-point group labels of selected keypoints (semantics in src/vision/select.rs,
 // `same_point_groups`): one thread per keypoint; keypoints are ordered by level, so the
 // candidates on the next finer level sit just before the keypoint's own level.
-// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
-
-struct Params {
-    n_levels: u32,
-    threshold: u32,
-    cell_size: u32,
-    per_cell: u32,
-    max_features: u32,
-    total_slots: u32,
-    duplicate_radius2: u32,
-    pad1: u32,
-}
+// `Level`, `Keypoint`, `DetectLevel`, `DetectParams`: shaders/common.wgsl, prepended at load.
 
 @group(0) @binding(0) var<storage, read> keypoints: array<Keypoint>;
 @group(0) @binding(1) var<storage, read> dlevels: array<DetectLevel>;
-@group(0) @binding(2) var<uniform> params: Params;
+@group(0) @binding(2) var<uniform> params: DetectParams;
 @group(0) @binding(3) var<storage, read> count: array<u32>;
 @group(0) @binding(4) var<storage, read_write> groups: array<u32>;
 

@@ -4,8 +4,9 @@
 //
 // Semantics are those of `geometry::scorer` (its module docs): centred f32 correspondences,
 // models normalised and rounded to f32 on the host, quantised MSAC cost 0..=256 per point.
-// With `blocks` > 0 it also counts the inliers of each block of `block_len` correspondences (the blocks
-// of the early-rejection test, which the host applies) into `counts[h * blocks + b]`.
+// With `blocks` > 0 it also counts the inliers of each block of `block_len` correspondences
+// (the blocks of the early-rejection test, which the host applies) into
+// `counts[h * blocks + b]`.
 
 struct Params {
     count: u32,        // correspondences

@@ -4,25 +4,14 @@
 // each slot among its level's slots by (score desc, y, x) and counts, `plan` (one invocation)
 // turns counts and histograms into per-level quotas and output bases, `emit` writes each kept
 // slot at base + rank. Atomics only add or take maxima, so the result does not depend on order.
-// `Level`, `Keypoint`, `DetectLevel`: shaders/common.wgsl, prepended at load.
-
-struct Params {
-    n_levels: u32,
-    threshold: u32,
-    cell_size: u32,
-    per_cell: u32,
-    max_features: u32,
-    total_slots: u32,
-    pad0: u32,
-    pad1: u32,
-}
+// `Level`, `Keypoint`, `DetectLevel`, `DetectParams`: shaders/common.wgsl, prepended at load.
 
 const EMPTY: u32 = 0xffffffffu;
 const GROUP: u32 = 64u;
 
 @group(0) @binding(0) var<storage, read> suppressed: array<u32>;
 @group(0) @binding(1) var<storage, read> dlevels: array<DetectLevel>;
-@group(0) @binding(2) var<uniform> params: Params;
+@group(0) @binding(2) var<uniform> params: DetectParams;
 @group(0) @binding(3) var<storage, read_write> slot_score: array<u32>;
 @group(0) @binding(4) var<storage, read_write> slot_pos: array<u32>;
 @group(0) @binding(5) var<storage, read_write> ranks: array<u32>;

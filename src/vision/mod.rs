@@ -1,8 +1,8 @@
 //! The vision front end: one Rust file per WGSL stage, each with a CPU reference of the same
 //! semantics, chained by [`frontend`] so frames stay on the GPU between stages.
 
-/// The WGSL source of a front-end stage (a file in `shaders/`) with `shaders/common.wgsl`
-/// (the `Level`, `Keypoint` and `DetectLevel` structs every stage shares) prepended.
+/// The WGSL source of a front-end stage (a file in `shaders/`) with `shaders/common.wgsl` (the
+/// `Level`, `Keypoint`, `DetectLevel` and `DetectParams` structs the stages share) prepended.
 macro_rules! wgsl_with_common {
     ($file:literal) => {
         concat!(
