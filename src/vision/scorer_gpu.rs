@@ -6,10 +6,9 @@
 //! count of each block of the early-rejection test (integer atomics), which the host then
 //! applies ([`EarlyRejection::apply`]): the GPU scores everything, the decisions are the CPU's.
 //! Integer sums make the result independent of the dispatch shape. Bit-for-bit agreement with
-//! the CPU scorer also
-//! needs every f32 product rounded on its own: drivers may fuse `a * b + c` (lavapipe does),
-//! so the shader routes each product through an XOR with a run-time zero, which no compiler can
-//! see through.
+//! the CPU scorer also needs every f32 product rounded on its own: drivers may fuse
+//! `a * b + c` (lavapipe does), so the shader routes each product through an XOR with a
+//! run-time zero, which no compiler can see through.
 
 use std::sync::Arc;
 
