@@ -85,3 +85,10 @@ impl Kernel {
 pub fn groups(n: u32, size: u32) -> u32 {
     n.div_ceil(size).max(1)
 }
+
+/// A 2-D grid of `n` workgroups (at most 65 535 along x, the guaranteed per-dimension limit);
+/// kernels number them `wg.y · nwg.x + wg.x` and skip those at or past `n`.
+pub fn flat_grid(n: u32) -> [u32; 3] {
+    let x = n.clamp(1, 65535);
+    [x, n.div_ceil(x).max(1), 1]
+}

@@ -261,4 +261,4 @@ pub fn write_padded(ctx: &GpuContext, buffer: &wgpu::Buffer, offset: u64, bytes:
     }
 }
 
-pub use kernel::groups;
+pub use kernel::{flat_grid, groups};

@@ -103,13 +103,6 @@ pub fn pixel_tiles(layout: &PyramidLayout) -> Vec<[u32; 2]> {
     tiles
 }
 
-/// A 2-D grid of `n` workgroups (at most 65 535 along x, the guaranteed per-dimension limit);
-/// kernels number them `wg.y · nwg.x + wg.x` and skip those at or past `n`.
-pub fn flat_grid(n: u32) -> [u32; 3] {
-    let x = n.clamp(1, 65535);
-    [x, n.div_ceil(x).max(1), 1]
-}
-
 /// A pyramid on the host: one byte per pixel, levels packed at `LevelInfo::offset`.
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
 pub struct CpuPyramid {
@@ -329,7 +322,7 @@ impl PyramidBuffers {
 
     /// The workgroup grid of a per-pixel kernel: one workgroup per tile.
     pub fn tile_grid(&self) -> [u32; 3] {
-        flat_grid(self.tile_count)
+        gpu::flat_grid(self.tile_count)
     }
 
     /// Words of packed input the stage reads (at least one).

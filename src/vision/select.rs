@@ -353,9 +353,7 @@ const GROUPS_SHADER: &str = wgsl_with_common!("groups.wgsl");
 
 /// A 2-D grid of 64-wide workgroups covering `n` items (stays under the per-dimension limit).
 fn slot_groups(n: u32) -> [u32; 3] {
-    let total = gpu::groups(n, 64);
-    let x = total.min(65535);
-    [x, total.div_ceil(x), 1]
+    gpu::flat_grid(gpu::groups(n, 64))
 }
 
 impl DetectStage {
