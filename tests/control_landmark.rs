@@ -1,5 +1,7 @@
 //! Acceptance of the landmark-in-view unicycle law (paper 004) on the simulator.
 
+mod common;
+
 use episervo::control::landmark_fov::LandmarkFovGains;
 use episervo::control::{Command, ControlOutput, Controller, Observation};
 use episervo::sim::landmark_run::{
@@ -351,12 +353,7 @@ fn cli_writes_summary_steps_and_plots() {
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let summary = common::json_stdout(&out);
     assert_eq!(summary["converged"], true);
     assert!(summary["min_image_margin_px"].as_f64().unwrap() >= required_margin_px());
     assert!(
@@ -384,12 +381,7 @@ fn cli_writes_summary_steps_and_plots() {
         .args(["simulate", "landmark-fov", "--json", "--start", &start])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let summary = common::json_stdout(&out);
     assert!((summary["start_heading_deg"].as_f64().unwrap() - 150.0).abs() < 1e-6);
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
         .args(["simulate", "landmark-fov", "--start", "0,1.0,0"])

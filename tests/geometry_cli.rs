@@ -1,5 +1,7 @@
 //! `episervo fit` end to end: JSON out on a synthetic file, typed errors for bad files.
 
+mod common;
+
 use std::process::Command;
 
 use episervo::geometry::report::CorrespondenceFile;
@@ -25,12 +27,7 @@ fn fit_json_has_the_documented_fields() {
         .args(["fit", path.to_str().unwrap(), "--json", "--seed", "3"])
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = common::json_stdout(&out);
     assert_eq!(v["model"], "fundamental");
     assert_eq!(v["F"].as_array().unwrap().len(), 3);
     assert_eq!(v["degeneracy"], "none");
@@ -68,7 +65,7 @@ fn fit_json_has_the_documented_fields() {
         ])
         .output()
         .unwrap();
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let v = common::json_stdout(&out);
     assert_eq!(v["model"], "homography");
     assert!(v["H"].is_array() && v["epipole_current"].is_null());
 }

@@ -1,6 +1,8 @@
 //! The closed-loop runner, scenario registry and `episervo simulate` CLI: bad input gives clear
 //! errors, losing every feature stops the robot, and `--out` writes the summary, log and plots.
 
+mod common;
+
 use episervo::control::{Command, ControlOutput, Controller, Observation};
 use episervo::sim::landmark_run;
 use episervo::sim::pose::PlanarPose;
@@ -88,12 +90,7 @@ fn cli_writes_summary_steps_and_plots() {
         .arg(&dir)
         .output()
         .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let summary: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let summary = common::json_stdout(&out);
     for key in [
         "converged",
         "final_position_error_m",

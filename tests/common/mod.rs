@@ -24,3 +24,13 @@ pub fn data(name: &str) -> std::path::PathBuf {
         .join("data")
         .join(name)
 }
+
+/// The JSON a successful `episervo` run printed; panics with its stderr if it failed.
+pub fn json_stdout(out: &std::process::Output) -> serde_json::Value {
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("stdout is JSON")
+}
