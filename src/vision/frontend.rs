@@ -1,10 +1,31 @@
 //! The feature front end: a frame pair in, matched pixel pairs out, on either backend.
 //!
-//! `Backend::Gpu` chains the WGSL stages in one submission per frame pair (frames, pyramids,
+//! `Backend::Gpu` chains the WGSL stages in one submission per frame (frames, pyramids,
 //! keypoints and descriptors stay on the GPU; only keypoints and per-query match results are
 //! read back). `Backend::Cpu` runs the CPU references, which are bit-exact with the kernels, so
 //! both backends return the same matches. Resources (pipelines, buffers) are made once and
 //! reused while the image sizes stay the same.
+//!
+//! The desired (goal) frame is fixed for a whole servo run while the current frame changes at
+//! every step, so its features are computed once and kept: [`Frontend::set_desired`] builds
+//! the desired image's pyramid, keypoints, descriptors and same-point groups, and
+//! [`Frontend::match_current`] then processes only the new current frame and matches it against
+//! them, which saves the desired image's pyramid, detection, orientation and descriptor stages
+//! at every step (about a third of a pair's time at 640×480 on one CPU thread, two fifths on
+//! lavapipe; the matching and refinement remain). The CPU backend keeps the desired keypoints,
+//! descriptors and groups on the host; the GPU backend keeps them in its desired frame slot's
+//! buffers (and a host copy of the keypoints), so a submission holds only the current frame's
+//! stages and the matching. Both keep the desired image itself, which the CPU-side
+//! Lucas–Kanade refinement reads. [`Frontend::match_pair`] is the same as `set_desired(desired)`
+//! followed by `match_current(current)`, done in one pass (one submission on the GPU) and
+//! timed over both images; it leaves `desired` as the kept goal frame. Results are bit-identical
+//! whichever way a pair is matched.
+//!
+//! [`Frontend::match_current_encoded`] takes a current frame that is made on the GPU (a render,
+//! a camera upload): the caller's closure records the commands writing the packed frame into the
+//! current slot's input buffer, the front end records its stages on the same encoder, submits
+//! once, and reads the frame back with the keypoints and match results (one wait) for the
+//! refinement and the caller.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -84,11 +105,36 @@ pub struct Frontend {
     keep_keypoints: bool,
     profile_stages: bool,
     refine: Option<RefineConfig>,
+    /// The kept goal frame ([`Frontend::set_desired`]).
+    desired: Option<DesiredFrame>,
 }
 
 enum Engine {
     Cpu,
     Gpu(Box<GpuEngine>),
+}
+
+/// The closure of [`Frontend::match_current_encoded`]: records commands on the encoder that
+/// write the current frame, packed as [`pack_image_words`] packs it, into the buffer.
+pub type EncodeFrame<'f> =
+    dyn FnMut(&GpuContext, &mut wgpu::CommandEncoder, &wgpu::Buffer) -> Result<()> + 'f;
+
+/// The goal frame's features, computed once by [`Frontend::set_desired`].
+struct DesiredFrame {
+    /// The image itself: the Lucas–Kanade refinement samples it.
+    image: GrayImage,
+    layout: PyramidLayout,
+    keypoints: Vec<Keypoint>,
+    /// CPU engine only (the GPU engine keeps them in its desired slot): the descriptors and
+    /// the same-point labels the matcher needs.
+    descriptors: Vec<super::types::Descriptor>,
+    groups: Vec<u32>,
+}
+
+fn no_desired() -> Error {
+    Error::InvalidInput(
+        "no desired frame: call Frontend::set_desired (or match_pair) before match_current".into(),
+    )
 }
 
 impl Frontend {
@@ -117,6 +163,7 @@ impl Frontend {
             keep_keypoints: false,
             profile_stages: true,
             refine: Some(RefineConfig::default()),
+            desired: None,
         })
     }
 
@@ -129,6 +176,7 @@ impl Frontend {
             keep_keypoints: false,
             profile_stages: true,
             refine: Some(RefineConfig::default()),
+            desired: None,
         })
     }
 
@@ -145,7 +193,7 @@ impl Frontend {
     }
 
     /// Time each stage separately (GPU: one submission and wait per stage). Off, the GPU
-    /// backend records the whole pair in one submission and reports one "total" time.
+    /// backend records the whole frame (or pair) in one submission and reports one "total" time.
     pub fn profile_stages(mut self, profile: bool) -> Self {
         self.profile_stages = profile;
         self
@@ -179,36 +227,144 @@ impl Frontend {
         }
     }
 
-    /// Match a frame pair. Images of different sizes are fine; an image too small for the
-    /// descriptor patch, or without texture, gives no keypoints and so no matches.
-    pub fn match_pair(&mut self, current: &GrayImage, desired: &GrayImage) -> Result<PairMatches> {
+    /// Compute the goal frame's features once and keep them for [`Frontend::match_current`]:
+    /// pyramid, keypoints, descriptors and same-point groups (CPU engine: on the host; GPU
+    /// engine: in the desired slot's buffers), and the image for the refinement. Replaces the
+    /// frame kept before; on an error none is kept. An image too small for any pyramid level,
+    /// or without texture, is kept with no keypoints (every match is then empty).
+    pub fn set_desired(&mut self, desired: &GrayImage) -> Result<()> {
+        self.desired = None;
         let config = self.config.clone();
-        let (keep, profile) = (self.keep_keypoints, self.profile_stages);
-        let raw = match &mut self.engine {
-            Engine::Cpu => cpu_pair(current, desired, &config)?,
-            Engine::Gpu(engine) => engine.match_pair(current, desired, &config, profile)?,
+        let frame = match &mut self.engine {
+            Engine::Cpu => cpu_desired(desired, &config)?,
+            Engine::Gpu(engine) => {
+                let out = engine.process(None, Some(desired), &config, false)?;
+                DesiredFrame::from_gpu(desired, out.desired)?
+            }
         };
+        self.desired = Some(frame);
+        Ok(())
+    }
+
+    /// Whether a goal frame is kept ([`Frontend::set_desired`] or [`Frontend::match_pair`]).
+    pub fn has_desired(&self) -> bool {
+        self.desired.is_some()
+    }
+
+    /// How many keypoints the kept goal frame has; `None` without one.
+    pub fn desired_keypoint_count(&self) -> Option<usize> {
+        self.desired.as_ref().map(|d| d.keypoints.len())
+    }
+
+    /// Match a new current frame against the kept goal frame: only the current frame's stages
+    /// run (and `timings_ms` report only them). The result is bit-identical to
+    /// `match_pair(current, desired)`. Without a goal frame: `Error::InvalidInput`.
+    pub fn match_current(&mut self, current: &GrayImage) -> Result<PairMatches> {
+        let config = self.config.clone();
+        let profile = self.profile_stages;
+        let desired = self.desired.as_mut().ok_or_else(no_desired)?;
+        let raw = match &mut self.engine {
+            Engine::Cpu => cpu_current(current, desired, &config)?,
+            Engine::Gpu(engine) => {
+                // The desired slot is refilled from the kept image only if it was dropped
+                // (a configuration change re-allocates both slots).
+                let refill = (!engine.desired_ready).then_some(&desired.image);
+                let out =
+                    engine.process(Some(CurrentFrame::Image(current)), refill, &config, profile)?;
+                desired.update_from(out.desired);
+                out.current
+            }
+        };
+        self.finish(raw, current)
+    }
+
+    /// [`Frontend::match_current`] for a current frame made on the GPU: `encode_frame` records
+    /// commands that write the `width`×`height` frame into the current slot's input buffer,
+    /// packed as [`pack_image_words`] packs it (⌈w·h/4⌉ u32 words, four pixels per word
+    /// little-endian, row-major). The front end records its stages on the same encoder,
+    /// submits once (with `profile_stages`, once per stage, the frame's commands timed as
+    /// "frame"), reads the frame back in the same readback as the keypoints and matches, and
+    /// returns the matches with the frame. The CPU backend cannot take a GPU frame: an error.
+    pub fn match_current_encoded(
+        &mut self,
+        width: u32,
+        height: u32,
+        encode_frame: &mut EncodeFrame<'_>,
+    ) -> Result<(PairMatches, GrayImage)> {
+        let config = self.config.clone();
+        let profile = self.profile_stages;
+        let Engine::Gpu(engine) = &mut self.engine else {
+            return Err(Error::InvalidInput(
+                "match_current_encoded needs the GPU backend (Backend::Gpu); the CPU backend \
+                 takes frames with match_current"
+                    .into(),
+            ));
+        };
+        let desired = self.desired.as_mut().ok_or_else(no_desired)?;
+        let refill = (!engine.desired_ready).then_some(&desired.image);
+        let current = CurrentFrame::Encoded {
+            width,
+            height,
+            encode: encode_frame,
+        };
+        let out = engine.process(Some(current), refill, &config, profile)?;
+        desired.update_from(out.desired);
+        let frame = out
+            .frame
+            .ok_or_else(|| Error::Gpu("frame readback missing".into()))?;
+        let matches = self.finish(out.current, &frame)?;
+        Ok((matches, frame))
+    }
+
+    /// Match a frame pair. Images of different sizes are fine; an image too small for the
+    /// descriptor patch, or without texture, gives no keypoints and so no matches. The same as
+    /// `set_desired(desired)` then `match_current(current)` (and `desired` stays the kept goal
+    /// frame), done in one pass: the timings cover both images.
+    pub fn match_pair(&mut self, current: &GrayImage, desired: &GrayImage) -> Result<PairMatches> {
+        self.desired = None;
+        let config = self.config.clone();
+        let profile = self.profile_stages;
+        let (raw, frame) = match &mut self.engine {
+            Engine::Cpu => cpu_pair(current, desired, &config)?,
+            Engine::Gpu(engine) => {
+                let out = engine.process(
+                    Some(CurrentFrame::Image(current)),
+                    Some(desired),
+                    &config,
+                    profile,
+                )?;
+                (out.current, DesiredFrame::from_gpu(desired, out.desired)?)
+            }
+        };
+        self.desired = Some(frame);
+        self.finish(raw, current)
+    }
+
+    /// Map the matches of `raw` to level-0 pixels against the kept goal frame and refine them.
+    fn finish(&self, raw: RawCurrent, current: &GrayImage) -> Result<PairMatches> {
+        let desired = self.desired.as_ref().ok_or_else(no_desired)?;
+        let layouts = [&raw.layout, &desired.layout];
         let refine_start = Instant::now();
         let refine = self.refine;
         let matches: Vec<Match> = raw
             .matches
             .par_iter()
             .filter_map(|m| {
-                let kc = raw.keypoints[0].get(m.current as usize)?;
-                let kd = raw.keypoints[1].get(m.desired as usize)?;
-                let current_position = kc.position_level0(&raw.layouts[0]);
-                let mut desired_position = kd.position_level0(&raw.layouts[1]);
+                let kc = raw.keypoints.get(m.current as usize)?;
+                let kd = desired.keypoints.get(m.desired as usize)?;
+                let current_position = kc.position_level0(layouts[0]);
+                let mut desired_position = kd.position_level0(layouts[1]);
                 if let Some(config) = &refine {
                     let bins = kc.angle_bin.abs_diff(kd.angle_bin);
                     let bins = bins.min(ANGLE_BINS - bins.min(ANGLE_BINS));
-                    let scale = raw.layouts[1]
+                    let scale = layouts[1]
                         .levels
                         .get(kd.level as usize)
                         .map_or(1.0, |l| l.scale_x);
                     if kc.level == kd.level && bins <= config.max_angle_bins {
                         if let Some(p) = refine_position(
                             current,
-                            desired,
+                            &desired.image,
                             current_position,
                             desired_position,
                             scale,
@@ -234,16 +390,41 @@ impl Frontend {
                 ms: refine_start.elapsed().as_secs_f64() * 1e3,
             });
         }
+        let keypoints_current = raw.keypoints.len();
         Ok(PairMatches {
             backend: self.backend_name(),
             adapter: self.adapter(),
-            keypoints_current: raw.keypoints[0].len(),
-            keypoints_desired: raw.keypoints[1].len(),
+            keypoints_current,
+            keypoints_desired: desired.keypoints.len(),
             matches,
             timings_ms: timings,
-            keypoints: keep.then_some(raw.keypoints),
-            layouts: raw.layouts,
+            keypoints: self
+                .keep_keypoints
+                .then(|| [raw.keypoints, desired.keypoints.clone()]),
+            layouts: [raw.layout, desired.layout.clone()],
         })
+    }
+}
+
+impl DesiredFrame {
+    /// The host side of a goal frame whose descriptors and groups stay in the GPU desired slot.
+    fn from_gpu(image: &GrayImage, features: Option<ImageFeatures>) -> Result<Self> {
+        let f = features.ok_or_else(|| Error::Gpu("desired features not read back".into()))?;
+        Ok(Self {
+            image: image.clone(),
+            layout: f.layout,
+            keypoints: f.keypoints,
+            descriptors: Vec::new(),
+            groups: Vec::new(),
+        })
+    }
+
+    /// Take the features of a refill of the GPU desired slot (bit-identical to the kept ones).
+    fn update_from(&mut self, features: Option<ImageFeatures>) {
+        if let Some(f) = features {
+            self.layout = f.layout;
+            self.keypoints = f.keypoints;
+        }
     }
 }
 
@@ -274,10 +455,10 @@ fn validate(config: &FrontendConfig) -> Result<()> {
     Ok(())
 }
 
-/// Matches and keypoints before the mapping to level-0 pixels.
-struct RawPair {
-    keypoints: [Vec<Keypoint>; 2],
-    layouts: [PyramidLayout; 2],
+/// The current frame's matches and keypoints before the mapping to level-0 pixels.
+struct RawCurrent {
+    keypoints: Vec<Keypoint>,
+    layout: PyramidLayout,
     matches: Vec<MatchIndex>,
     timings: Vec<StageTiming>,
 }
@@ -313,76 +494,125 @@ struct CpuFeatures {
     descriptors: Vec<super::types::Descriptor>,
 }
 
-fn cpu_pair(current: &GrayImage, desired: &GrayImage, config: &FrontendConfig) -> Result<RawPair> {
-    let mut watch = Stopwatch::new();
-    let images = [current, desired];
-    let layouts = images.map(|img| pyramid_layout(img.width(), img.height(), config));
-    let (pc, pd) = rayon::join(
-        || {
-            cpu_pyramid(
-                current.as_raw(),
-                current.width(),
-                current.height(),
-                &layouts[0],
-            )
-        },
-        || {
-            cpu_pyramid(
-                desired.as_raw(),
-                desired.width(),
-                desired.height(),
-                &layouts[1],
-            )
-        },
-    );
-    let pyramids = [pc?, pd?];
+/// Pyramid, keypoints, orientations and descriptors of each image, stage by stage (the
+/// images of a stage in parallel), one lap per stage.
+fn cpu_features<const N: usize>(
+    images: [&GrayImage; N],
+    config: &FrontendConfig,
+    watch: &mut Stopwatch,
+) -> Result<[CpuFeatures; N]> {
+    let layouts: Vec<PyramidLayout> = images
+        .iter()
+        .map(|img| pyramid_layout(img.width(), img.height(), config))
+        .collect();
+    let pyramids = images
+        .par_iter()
+        .zip(&layouts)
+        .map(|(img, layout)| cpu_pyramid(img.as_raw(), img.width(), img.height(), layout))
+        .collect::<Result<Vec<_>>>()?;
     watch.lap("pyramid");
-    let (kc, kd) = rayon::join(
-        || cpu_detect(&pyramids[0], &layouts[0], config),
-        || cpu_detect(&pyramids[1], &layouts[1], config),
-    );
-    let mut keypoints = [kc, kd];
+    let mut keypoints: Vec<Vec<Keypoint>> = pyramids
+        .par_iter()
+        .zip(&layouts)
+        .map(|(pyramid, layout)| cpu_detect(pyramid, layout, config))
+        .collect();
     watch.lap("detect");
-    let [k0, k1] = &mut keypoints;
-    let (oc, od) = rayon::join(
-        || cpu_orientation(&pyramids[0].raw, &layouts[0], k0),
-        || cpu_orientation(&pyramids[1].raw, &layouts[1], k1),
-    );
-    oc?;
-    od?;
+    keypoints
+        .par_iter_mut()
+        .zip(&pyramids)
+        .zip(&layouts)
+        .try_for_each(|((k, pyramid), layout)| cpu_orientation(&pyramid.raw, layout, k))?;
     watch.lap("orientation");
-    let (dc, dd) = rayon::join(
-        || cpu_descriptors(&pyramids[0].smooth, &layouts[0], &keypoints[0]),
-        || cpu_descriptors(&pyramids[1].smooth, &layouts[1], &keypoints[1]),
-    );
-    let features = [
-        CpuFeatures {
-            layout: layouts[0].clone(),
-            keypoints: std::mem::take(&mut keypoints[0]),
-            descriptors: dc?,
-        },
-        CpuFeatures {
-            layout: layouts[1].clone(),
-            keypoints: std::mem::take(&mut keypoints[1]),
-            descriptors: dd?,
-        },
-    ];
+    let descriptors = keypoints
+        .par_iter()
+        .zip(&pyramids)
+        .zip(&layouts)
+        .map(|((k, pyramid), layout)| cpu_descriptors(&pyramid.smooth, layout, k))
+        .collect::<Result<Vec<_>>>()?;
     watch.lap("descriptor");
-    let groups = features
-        .each_ref()
-        .map(|f| same_point_groups(&f.keypoints, &f.layout, config.duplicate_radius2));
+    let features: Vec<CpuFeatures> = layouts
+        .into_iter()
+        .zip(keypoints)
+        .zip(descriptors)
+        .map(|((layout, keypoints), descriptors)| CpuFeatures {
+            layout,
+            keypoints,
+            descriptors,
+        })
+        .collect();
+    features
+        .try_into()
+        .map_err(|_| Error::InvalidInput("internal: one feature set per image expected".into()))
+}
+
+/// Both images of a pair on the CPU: the current frame's raw matches and the desired frame.
+fn cpu_pair(
+    current: &GrayImage,
+    desired: &GrayImage,
+    config: &FrontendConfig,
+) -> Result<(RawCurrent, DesiredFrame)> {
+    let mut watch = Stopwatch::new();
+    let [fc, fd] = cpu_features([current, desired], config, &mut watch)?;
+    let groups =
+        [&fc, &fd].map(|f| same_point_groups(&f.keypoints, &f.layout, config.duplicate_radius2));
     let matches = cpu_match_grouped(
-        &features[0].descriptors,
-        &features[1].descriptors,
+        &fc.descriptors,
+        &fd.descriptors,
         [&groups[0], &groups[1]],
         config.ratio,
         config.mutual,
     );
     watch.lap("matching");
-    let [f0, f1] = features;
-    Ok(RawPair {
-        keypoints: [f0.keypoints, f1.keypoints],
-        layouts: [f0.layout, f1.layout],
+    let [_, groups_desired] = groups;
+    let frame = DesiredFrame {
+        image: desired.clone(),
+        layout: fd.layout,
+        keypoints: fd.keypoints,
+        descriptors: fd.descriptors,
+        groups: groups_desired,
+    };
+    let raw = RawCurrent {
+        keypoints: fc.keypoints,
+        layout: fc.layout,
+        matches,
+        timings: watch.timings,
+    };
+    Ok((raw, frame))
+}
+
+/// The desired frame's features on the CPU, with its same-point groups.
+fn cpu_desired(desired: &GrayImage, config: &FrontendConfig) -> Result<DesiredFrame> {
+    let [f] = cpu_features([desired], config, &mut Stopwatch::new())?;
+    let groups = same_point_groups(&f.keypoints, &f.layout, config.duplicate_radius2);
+    Ok(DesiredFrame {
+        image: desired.clone(),
+        layout: f.layout,
+        keypoints: f.keypoints,
+        descriptors: f.descriptors,
+        groups,
+    })
+}
+
+/// The current frame on the CPU, matched against the kept desired features.
+fn cpu_current(
+    current: &GrayImage,
+    desired: &DesiredFrame,
+    config: &FrontendConfig,
+) -> Result<RawCurrent> {
+    let mut watch = Stopwatch::new();
+    let [fc] = cpu_features([current], config, &mut watch)?;
+    let groups = same_point_groups(&fc.keypoints, &fc.layout, config.duplicate_radius2);
+    let matches = cpu_match_grouped(
+        &fc.descriptors,
+        &desired.descriptors,
+        [&groups, &desired.groups],
+        config.ratio,
+        config.mutual,
+    );
+    watch.lap("matching");
+    Ok(RawCurrent {
+        keypoints: fc.keypoints,
+        layout: fc.layout,
         matches,
         timings: watch.timings,
     })
@@ -392,6 +622,7 @@ fn cpu_pair(current: &GrayImage, desired: &GrayImage, config: &FrontendConfig) -
 struct FrameSlot {
     width: u32,
     height: u32,
+    /// The packed frame (⌈w·h/4⌉ words, at least one), also for frames too small for a level.
     input: wgpu::Buffer,
     pyramid: PyramidBuffers,
     keypoints: KeypointBuffers,
@@ -402,7 +633,16 @@ impl FrameSlot {
     fn new(ctx: &GpuContext, width: u32, height: u32, config: &FrontendConfig) -> Result<Self> {
         let layout = pyramid_layout(width, height, config);
         let pyramid = PyramidBuffers::new(ctx, &layout)?;
-        let input = gpu::storage_buffer(ctx, "frame input", pyramid.input_words() * 4);
+        // Room for a whole packed frame (a frame written on the GPU lands here even when it is
+        // too small for a level); a frame beyond the device's buffer size has no level either
+        // and gets the one word the bindings need.
+        let frame_bytes = packed_words(width, height) * 4;
+        let input_bytes = if frame_bytes <= ctx.limits.max_buffer_size {
+            frame_bytes.max(pyramid.input_words() * 4)
+        } else {
+            pyramid.input_words() * 4
+        };
+        let input = gpu::storage_buffer(ctx, "frame input", input_bytes);
         let keypoints = KeypointBuffers::new(ctx, &layout, config)?;
         let descriptors = DescriptorBuffers::new(ctx, keypoints.capacity);
         Ok(Self {
@@ -414,6 +654,53 @@ impl FrameSlot {
             descriptors,
         })
     }
+
+    /// Words of keypoint storage to read back (the whole capacity; the count says how many).
+    fn keypoint_words(&self) -> usize {
+        self.keypoints.capacity as usize * std::mem::size_of::<Keypoint>() / 4
+    }
+}
+
+/// Words of a `width`×`height` frame packed by [`pack_image_words`].
+fn packed_words(width: u32, height: u32) -> u64 {
+    (width as u64 * height as u64).div_ceil(4)
+}
+
+/// How the current frame reaches its slot.
+enum CurrentFrame<'a, 'f> {
+    /// Uploaded from the host.
+    Image(&'a GrayImage),
+    /// Written on the GPU by commands the closure records.
+    Encoded {
+        width: u32,
+        height: u32,
+        encode: &'a mut EncodeFrame<'f>,
+    },
+}
+
+impl CurrentFrame<'_, '_> {
+    fn size(&self) -> (u32, u32) {
+        match self {
+            CurrentFrame::Image(image) => image.dimensions(),
+            CurrentFrame::Encoded { width, height, .. } => (*width, *height),
+        }
+    }
+}
+
+/// Keypoints of one image read back from its slot.
+struct ImageFeatures {
+    layout: PyramidLayout,
+    keypoints: Vec<Keypoint>,
+}
+
+/// What one GPU submission gave.
+struct GpuOutput {
+    /// The current frame's keypoints and matches (empty without a current frame).
+    current: RawCurrent,
+    /// The desired frame's keypoints, when the desired slot was (re)filled.
+    desired: Option<ImageFeatures>,
+    /// The encoded current frame, read back.
+    frame: Option<GrayImage>,
 }
 
 /// The compiled stages and the reusable per-frame resources.
@@ -424,10 +711,13 @@ struct GpuEngine {
     orientation: OrientationStage,
     descriptor: DescriptorStage,
     matcher: MatchStage,
+    /// Current (0) and desired (1).
     slots: [Option<FrameSlot>; 2],
     match_buffers: Option<MatchBuffers>,
     /// The configuration the slots were sized for.
     sized_for: Option<FrontendConfig>,
+    /// The desired slot holds the features of the kept goal frame.
+    desired_ready: bool,
 }
 
 impl GpuEngine {
@@ -441,56 +731,93 @@ impl GpuEngine {
             slots: [None, None],
             match_buffers: None,
             sized_for: None,
+            desired_ready: false,
             ctx,
         })
     }
 
-    /// Make sure both slots fit the images; re-allocates only when a size changed.
-    fn prepare(&mut self, images: [&GrayImage; 2], config: &FrontendConfig) -> Result<()> {
+    /// Make sure the slots about to be filled fit their images (`None`: the slot is left as
+    /// it is); re-allocates only when a size or the configuration changed.
+    fn prepare(&mut self, sizes: [Option<(u32, u32)>; 2], config: &FrontendConfig) -> Result<()> {
         if self.sized_for.as_ref() != Some(config) {
             self.slots = [None, None];
             self.match_buffers = None;
+            self.desired_ready = false;
             self.sized_for = Some(config.clone());
         }
-        for (slot, image) in self.slots.iter_mut().zip(images) {
+        for (slot, size) in self.slots.iter_mut().zip(sizes) {
+            let Some((width, height)) = size else {
+                continue;
+            };
             let fits = slot
                 .as_ref()
-                .is_some_and(|s| s.width == image.width() && s.height == image.height());
+                .is_some_and(|s| s.width == width && s.height == height);
             if !fits {
-                *slot = Some(FrameSlot::new(
-                    &self.ctx,
-                    image.width(),
-                    image.height(),
-                    config,
-                )?);
+                *slot = Some(FrameSlot::new(&self.ctx, width, height, config)?);
             }
-        }
-        if self.match_buffers.is_none() {
-            let caps = self
-                .slots
-                .each_ref()
-                .map(|s| s.as_ref().map_or(1, |s| s.keypoints.capacity));
-            self.match_buffers = Some(MatchBuffers::new(&self.ctx, caps[0], caps[1]));
         }
         Ok(())
     }
 
-    fn match_pair(
+    /// Fill the current slot (with `current`) and/or the desired slot (with `desired`) in one
+    /// submission; with a current frame, also match it against the desired slot (which must
+    /// hold the goal frame already, or be filled now) and read everything back with one wait.
+    fn process(
         &mut self,
-        current: &GrayImage,
-        desired: &GrayImage,
+        mut current: Option<CurrentFrame<'_, '_>>,
+        desired: Option<&GrayImage>,
         config: &FrontendConfig,
         profile: bool,
-    ) -> Result<RawPair> {
+    ) -> Result<GpuOutput> {
         let mut watch = Stopwatch::new();
-        self.prepare([current, desired], config)?;
+        let sizes = [
+            current.as_ref().map(CurrentFrame::size),
+            desired.map(GrayImage::dimensions),
+        ];
+        self.prepare(sizes, config)?;
+        if desired.is_some() {
+            self.desired_ready = false; // overwritten below; ready again once read back
+        }
+        let matching = current.is_some();
+        if matching && desired.is_none() && !self.desired_ready {
+            return Err(no_desired());
+        }
         let ctx = &*self.ctx;
-        let (Some(sc), Some(sd), Some(mb)) = (&self.slots[0], &self.slots[1], &self.match_buffers)
-        else {
-            return Err(Error::Gpu("frame slots missing after prepare".into()));
+        let slot = |i: usize, wanted: bool| -> Result<Option<&FrameSlot>> {
+            match (wanted, &self.slots[i]) {
+                (false, _) => Ok(None),
+                (true, Some(s)) => Ok(Some(s)),
+                (true, None) => Err(Error::Gpu("frame slot missing after prepare".into())),
+            }
         };
-        let slots = [sc, sd];
-        for (slot, image) in slots.iter().zip([current, desired]) {
+        let sc = slot(0, matching)?;
+        let sd_fill = slot(1, desired.is_some())?;
+        let sd_match = slot(1, matching)?;
+        if let (Some(sc), Some(sd)) = (sc, sd_match) {
+            let caps = [sc.keypoints.capacity.max(1), sd.keypoints.capacity.max(1)];
+            let fits = self
+                .match_buffers
+                .as_ref()
+                .is_some_and(|mb| [mb.capacity_current, mb.capacity_desired] == caps);
+            if !fits {
+                self.match_buffers = Some(MatchBuffers::new(ctx, caps[0], caps[1]));
+            }
+        }
+        let mb = if matching {
+            self.match_buffers.as_ref()
+        } else {
+            None
+        };
+        // The slots whose frames are processed now, current first.
+        let filled: Vec<&FrameSlot> = [sc, sd_fill].into_iter().flatten().collect();
+        let uploads = [
+            match &current {
+                Some(CurrentFrame::Image(image)) => sc.zip(Some(*image)),
+                _ => None,
+            },
+            sd_fill.zip(desired),
+        ];
+        for (slot, image) in uploads.into_iter().flatten() {
             if slot.pyramid.layout.levels.is_empty() {
                 continue; // too small for any level: nothing to upload, no keypoints
             }
@@ -516,17 +843,38 @@ impl GpuEngine {
             }
             Ok(())
         };
-        for slot in slots {
+        let mut frame_size = None;
+        if let (
+            Some(CurrentFrame::Encoded {
+                width,
+                height,
+                encode,
+            }),
+            Some(sc),
+        ) = (&mut current, sc)
+        {
+            let bytes = packed_words(*width, *height) * 4;
+            if bytes > sc.input.size() {
+                return Err(Error::InvalidInput(format!(
+                    "a {width}×{height} frame exceeds the device's {}-byte buffer limit",
+                    ctx.limits.max_buffer_size
+                )));
+            }
+            encode(ctx, &mut encoder, &sc.input)?;
+            frame_size = Some((*width, *height));
+            stage_done(&mut encoder, "frame", &mut watch)?;
+        }
+        for slot in &filled {
             self.pyramid
                 .encode(ctx, &mut encoder, &slot.input, &slot.pyramid);
         }
         stage_done(&mut encoder, "pyramid", &mut watch)?;
-        for slot in slots {
+        for slot in &filled {
             self.detect
                 .encode(ctx, &mut encoder, &slot.pyramid, &slot.keypoints);
         }
         stage_done(&mut encoder, "detect", &mut watch)?;
-        for slot in slots {
+        for slot in &filled {
             self.orientation.encode(
                 ctx,
                 &mut encoder,
@@ -537,7 +885,7 @@ impl GpuEngine {
             );
         }
         stage_done(&mut encoder, "orientation", &mut watch)?;
-        for slot in slots {
+        for slot in &filled {
             self.descriptor.encode(
                 ctx,
                 &mut encoder,
@@ -549,53 +897,90 @@ impl GpuEngine {
             );
         }
         stage_done(&mut encoder, "descriptor", &mut watch)?;
-        self.matcher.encode(
-            ctx,
-            &mut encoder,
-            &sc.descriptors.descriptors,
-            &sc.keypoints.count,
-            &sd.descriptors.descriptors,
-            &sd.keypoints.count,
-            [&sc.keypoints.groups, &sd.keypoints.groups],
-            mb,
-            config.ratio,
-            config.mutual,
-        );
-        stage_done(&mut encoder, "matching", &mut watch)?;
+        if let (Some(sc), Some(sd), Some(mb)) = (sc, sd_match, mb) {
+            self.matcher.encode(
+                ctx,
+                &mut encoder,
+                &sc.descriptors.descriptors,
+                &sc.keypoints.count,
+                &sd.descriptors.descriptors,
+                &sd.keypoints.count,
+                [&sc.keypoints.groups, &sd.keypoints.groups],
+                mb,
+                config.ratio,
+                config.mutual,
+            );
+            stage_done(&mut encoder, "matching", &mut watch)?;
+        }
         ctx.queue.submit(Some(encoder.finish()));
-        // One readback: both counts, both keypoint arrays, the per-query match results.
-        let kp_words =
-            |s: &FrameSlot| s.keypoints.capacity as usize * std::mem::size_of::<Keypoint>() / 4;
-        let mut words = gpu::read_buffers::<u32>(
-            ctx,
-            &[
-                (&sc.keypoints.count, 1),
-                (&sd.keypoints.count, 1),
-                (&sc.keypoints.keypoints, kp_words(sc)),
-                (&sd.keypoints.keypoints, kp_words(sd)),
-                (&mb.result, mb.capacity_current as usize * 2),
-            ],
-        )?;
-        let result_words = words.pop().unwrap_or_default();
-        let kd_words = words.pop().unwrap_or_default();
-        let kc_words = words.pop().unwrap_or_default();
-        let count = |w: &[u32], cap: u32| w.first().copied().unwrap_or(0).min(cap) as usize;
-        let nc = count(&words[0], sc.keypoints.capacity);
-        let nd = count(&words[1], sd.keypoints.capacity);
-        let to_keypoints = |w: &[u32], n: usize| -> Vec<Keypoint> {
-            bytemuck::pod_collect_to_vec::<u32, Keypoint>(w)
-                .into_iter()
-                .take(n)
-                .collect()
+        // One readback: per filled slot its count and keypoints, then the per-query match
+        // results, then the encoded frame.
+        let mut reads: Vec<(&wgpu::Buffer, usize)> = Vec::new();
+        for slot in &filled {
+            reads.push((&slot.keypoints.count, 1));
+            reads.push((&slot.keypoints.keypoints, slot.keypoint_words()));
+        }
+        if let Some(mb) = mb {
+            reads.push((&mb.result, mb.capacity_current as usize * 2));
+        }
+        if let (Some((w, h)), Some(sc)) = (frame_size, sc) {
+            reads.push((&sc.input, packed_words(w, h) as usize));
+        }
+        let mut words = gpu::read_buffers::<u32>(ctx, &reads)?.into_iter();
+        let mut next = || words.next().unwrap_or_default();
+        let mut read_features = |slot: &FrameSlot| {
+            let n = next()
+                .first()
+                .copied()
+                .unwrap_or(0)
+                .min(slot.keypoints.capacity) as usize;
+            let mut keypoints = bytemuck::pod_collect_to_vec::<u32, Keypoint>(&next());
+            keypoints.truncate(n);
+            ImageFeatures {
+                layout: slot.pyramid.layout.clone(),
+                keypoints,
+            }
         };
-        let per_query: Vec<[u32; 2]> = bytemuck::pod_collect_to_vec(&result_words);
-        let matches = compact(&per_query[..nc.min(per_query.len())]);
+        let current_features = sc.map(&mut read_features);
+        let desired_features = sd_fill.map(&mut read_features);
+        let current_features = current_features.unwrap_or(ImageFeatures {
+            layout: PyramidLayout::default(),
+            keypoints: Vec::new(),
+        });
+        let matches = if mb.is_some() {
+            let per_query: Vec<[u32; 2]> = bytemuck::pod_collect_to_vec(&next());
+            let nc = current_features.keypoints.len().min(per_query.len());
+            compact(&per_query[..nc])
+        } else {
+            Vec::new()
+        };
+        let frame =
+            match frame_size {
+                Some((w, h)) => {
+                    let pixels: Vec<u8> = next()
+                        .iter()
+                        .flat_map(|word| word.to_le_bytes())
+                        .take((w as usize) * (h as usize))
+                        .collect();
+                    Some(GrayImage::from_raw(w, h, pixels).ok_or_else(|| {
+                        Error::Gpu(format!("frame readback too short for {w}×{h}"))
+                    })?)
+                }
+                None => None,
+            };
         watch.lap(if profile { "readback" } else { "total" });
-        Ok(RawPair {
-            keypoints: [to_keypoints(&kc_words, nc), to_keypoints(&kd_words, nd)],
-            layouts: [sc.pyramid.layout.clone(), sd.pyramid.layout.clone()],
-            matches,
-            timings: watch.timings,
+        if desired.is_some() {
+            self.desired_ready = true;
+        }
+        Ok(GpuOutput {
+            current: RawCurrent {
+                keypoints: current_features.keypoints,
+                layout: current_features.layout,
+                matches,
+                timings: watch.timings,
+            },
+            desired: desired_features,
+            frame,
         })
     }
 }
