@@ -14,6 +14,7 @@ pub mod gpu;
 pub mod groundtruth;
 pub mod imageio;
 pub mod overlay;
+pub mod pipeline;
 pub mod render;
 pub mod sim;
 pub mod vision;

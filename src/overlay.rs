@@ -34,6 +34,16 @@ impl SideBySide {
         draw_cross(&mut self.canvas, desired_on_canvas, 2, colour);
     }
 
+    /// A small cross at a pixel of the current (`in_desired = false`) or desired image.
+    pub fn draw_point(&mut self, at: [f64; 2], in_desired: bool, colour: Rgb<u8>) {
+        let offset = if in_desired {
+            self.desired_offset_x as f64
+        } else {
+            0.0
+        };
+        draw_cross(&mut self.canvas, [at[0] + offset, at[1]], 2, colour);
+    }
+
     /// The line `a·x + b·y + c = 0` (pixel coordinates of one image) across that image.
     pub fn draw_image_line(
         &mut self,

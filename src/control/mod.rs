@@ -56,6 +56,44 @@ impl Command {
     }
 }
 
+/// A command of any of the robots the laws drive: a planar base, a 3-DOF Cartesian point
+/// (an end effector), or a 6-DOF camera twist. What a pipeline hands the robot's driver.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum ServoCommand {
+    Planar(Command),
+    /// Velocity of a point (the end effector), m/s, in the world (robot base) frame.
+    Point {
+        velocity_mps: [f64; 3],
+    },
+    /// Camera twist in the camera frame: linear m/s and angular rad/s.
+    Twist {
+        linear_mps: [f64; 3],
+        angular_rps: [f64; 3],
+    },
+}
+
+impl ServoCommand {
+    /// The zero command of the same kind.
+    pub fn zeroed(self) -> ServoCommand {
+        match self {
+            ServoCommand::Planar(_) => ServoCommand::Planar(Command::ZERO),
+            ServoCommand::Point { .. } => ServoCommand::Point {
+                velocity_mps: [0.0; 3],
+            },
+            ServoCommand::Twist { .. } => ServoCommand::Twist {
+                linear_mps: [0.0; 3],
+                angular_rps: [0.0; 3],
+            },
+        }
+    }
+}
+
+impl From<Command> for ServoCommand {
+    fn from(c: Command) -> Self {
+        ServoCommand::Planar(c)
+    }
+}
+
 /// What a law returns at each step.
 #[derive(Debug, Clone, Default)]
 pub struct ControlOutput {

@@ -49,6 +49,8 @@ pub struct BinocularScenario {
     pub wrong_detection: Option<CameraEvent>,
     /// Scene points used to estimate the fundamental matrix of the pair.
     pub scene_points: usize,
+    /// Pixel mode: the detections come from rendered images of both fixed cameras.
+    pub pixels: Option<super::pixel_scenarios::PixelOptions>,
 }
 
 impl Default for BinocularScenario {
@@ -65,6 +67,7 @@ impl Default for BinocularScenario {
             occlusion: None,
             wrong_detection: None,
             scene_points: 80,
+            pixels: None,
         }
     }
 }
@@ -174,6 +177,11 @@ pub fn estimate_pair_fundamental(
 
 /// Runs the loop.
 pub fn run_binocular(s: &BinocularScenario) -> Result<BinocularRun> {
+    if s.pixels.is_some() {
+        return Err(Error::InvalidInput(
+            "binocular-eye-to-hand has no pixel mode yet".into(),
+        ));
+    }
     if !(s.dt_s > 0.0 && s.duration_s > 0.0 && s.noise_px >= 0.0) {
         return Err(Error::InvalidConfig(format!(
             "dt, duration must be positive and noise non-negative: dt {} s, duration {} s, \

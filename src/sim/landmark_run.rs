@@ -186,23 +186,29 @@ pub fn run_with(
         result,
         controller,
         (POSITION_TOLERANCE_M, HEADING_TOLERANCE_DEG),
-        vec![
-            (
-                "image u (px): u1, u2 and margins".into(),
-                vec![
-                    "u1_rightmost_px".into(),
-                    "u2_leftmost_px".into(),
-                    "u_right_margin_px".into(),
-                    "u_left_margin_px".into(),
-                ],
-                false,
-            ),
-            ("e_r (m)".into(), vec!["e_r_m".into()], false),
-            ("e_theta (deg)".into(), vec!["e_theta_deg".into()], false),
-        ],
+        panels(),
         vec![
             (centre, GOAL_RADIUS_M),
             (centre, gains.r_max_factor * GOAL_RADIUS_M),
         ],
+        [camera.width, camera.height],
     ))
+}
+
+/// The signal panels of `landmark-fov`'s plots.
+pub fn panels() -> Vec<(String, Vec<String>, bool)> {
+    vec![
+        (
+            "image u (px): u1, u2 and margins".into(),
+            vec![
+                "u1_rightmost_px".into(),
+                "u2_leftmost_px".into(),
+                "u_right_margin_px".into(),
+                "u_left_margin_px".into(),
+            ],
+            false,
+        ),
+        ("e_r (m)".into(), vec!["e_r_m".into()], false),
+        ("e_theta (deg)".into(), vec!["e_theta_deg".into()], false),
+    ]
 }

@@ -32,6 +32,8 @@ pub struct ManipOptions {
     pub object_speed_m_s: f64,
     /// Search: false-match rate of the simulated matcher; None for the default.
     pub false_match_rate: Option<f64>,
+    /// Pixel mode (rendered images only); None for points mode.
+    pub pixels: Option<super::pixel_scenarios::PixelOptions>,
 }
 
 /// A finished manipulator run.
@@ -91,6 +93,7 @@ pub fn run(name: &str, o: &ManipOptions) -> Result<ManipRun> {
                 model_error,
                 noise_px: o.noise_px.unwrap_or(defaults.noise_px),
                 start,
+                pixels: o.pixels,
                 ..defaults
             };
             let run = run_binocular(&scenario)?;
@@ -107,6 +110,7 @@ pub fn run(name: &str, o: &ManipOptions) -> Result<ManipRun> {
             let mut scenario = SearchScenario {
                 seed: o.seed,
                 object_speed_m_s: o.object_speed_m_s,
+                pixels: o.pixels,
                 ..SearchScenario::default()
             };
             if let Some(n) = o.noise_px {

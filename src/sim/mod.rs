@@ -5,7 +5,12 @@
 //! is parallel to the goal's, and a positive heading turns the optical axis toward +x.
 
 pub mod holonomic;
+pub mod landmark_pixels;
 pub mod landmark_run;
+pub mod outputs;
+pub mod pixel_loop;
+pub mod pixel_pictures;
+pub mod pixel_scenarios;
 pub mod plot;
 pub mod pose;
 pub mod projection;

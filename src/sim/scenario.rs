@@ -5,6 +5,7 @@
 use std::collections::BTreeMap;
 use std::path::Path;
 
+use super::pixel_loop::{PixelLoopResult, StageMeans};
 use super::plot::{self, Panel, PoseMarker, Series, TrajectoryPlot};
 use super::pose::PlanarPose;
 use super::projection::SensorModel;
@@ -69,6 +70,41 @@ pub struct Summary {
     pub start_x_m: f64,
     pub start_z_m: f64,
     pub start_heading_deg: f64,
+    /// "points" (projected scene points) or "pixels" (rendered images only).
+    pub sensing: String,
+    /// The front end's backend in pixel mode ("cpu" or "gpu"); "none" in points mode.
+    pub backend: String,
+    pub image_size: [u32; 2],
+    /// Control steps per wall-clock second, whole loop (rendering included in pixel mode).
+    pub steps_per_second: f64,
+    pub wall_time_s: f64,
+    /// Mean correspondences per step (matches of the front end in pixel mode).
+    pub mean_matches: f64,
+    /// Mean inliers of the pipeline's estimate per step (pixel mode only).
+    pub mean_inliers: Option<f64>,
+    pub frames_rendered: usize,
+    /// Steps that held a zero command because the frame gave too little to act on.
+    pub held_steps: usize,
+    /// Mean wall-clock milliseconds per step of each stage (pixel mode only).
+    pub stage_ms: Option<StageMeans>,
+    /// σ of the image noise (grey levels) and of the relative actuation error (pixel mode).
+    pub image_noise_grey: f64,
+    pub actuation_noise: f64,
+}
+
+/// What pixel mode measures beyond the points-mode summary.
+#[derive(Debug, Clone)]
+pub struct PixelFigures {
+    pub backend: String,
+    pub image_size: [u32; 2],
+    pub steps_per_second: f64,
+    pub mean_matches: f64,
+    pub mean_inliers: f64,
+    pub frames_rendered: usize,
+    pub held_steps: usize,
+    pub stage_ms: StageMeans,
+    pub image_noise_grey: f64,
+    pub actuation_noise: f64,
 }
 
 /// A finished scenario run: the summary, the step log and what the plots need.
@@ -80,11 +116,33 @@ pub struct ScenarioRun {
     /// (panel y label, series names, log scale) for the law's own signals plot.
     pub signal_panels: Vec<(String, Vec<String>, bool)>,
     pub circles: Vec<((f64, f64), f64)>,
+    /// The goal frame and the kept frames of a pixel-mode run, for pictures.
+    pub pixels: Option<PixelLoopResult>,
+}
+
+impl ScenarioRun {
+    /// Adds a pixel-mode run's figures to the summary and keeps its frames for pictures.
+    pub fn attach_pixels(&mut self, figures: PixelFigures, result: PixelLoopResult) {
+        let s = &mut self.summary;
+        s.sensing = "pixels".into();
+        s.backend = figures.backend;
+        s.image_size = figures.image_size;
+        s.steps_per_second = figures.steps_per_second;
+        s.mean_matches = figures.mean_matches;
+        s.mean_inliers = Some(figures.mean_inliers);
+        s.frames_rendered = figures.frames_rendered;
+        s.held_steps = figures.held_steps;
+        s.stage_ms = Some(figures.stage_ms);
+        s.image_noise_grey = figures.image_noise_grey;
+        s.actuation_noise = figures.actuation_noise;
+        self.pixels = Some(result);
+    }
 }
 
 /// Runs a scenario by name with the default gains.
 pub fn run(name: &str, options: &ScenarioOptions) -> Result<ScenarioRun> {
-    match name {
+    let started = std::time::Instant::now();
+    let mut run = match name {
         "nonholonomic-epipole" => {
             run_nonholonomic_epipole(options, &NonholonomicEpipoleGains::default(), true)
         }
@@ -97,7 +155,16 @@ pub fn run(name: &str, options: &ScenarioOptions) -> Result<ScenarioRun> {
             "unknown scenario {name:?}; known scenarios: {}",
             SCENARIOS.join(", ")
         ))),
-    }
+    }?;
+    let seconds = started.elapsed().as_secs_f64();
+    let s = &mut run.summary;
+    s.wall_time_s = seconds;
+    s.steps_per_second = if seconds > 0.0 {
+        s.steps as f64 / seconds
+    } else {
+        f64::NAN
+    };
+    Ok(run)
 }
 
 fn law_camera(camera: &PinholeCamera, focal_scale: f64) -> Result<PinholeCamera> {
@@ -214,25 +281,57 @@ pub fn run_nonholonomic_epipole(
         result,
         &law,
         (0.01 * d0, 0.5),
-        vec![
-            (
-                "epipole x (px)".into(),
-                vec![
-                    "epipole_current_filtered_px".into(),
-                    "epipole_current_reference_px".into(),
-                    "epipole_desired_filtered_px".into(),
-                    "epipole_desired_reference_px".into(),
-                ],
-                false,
-            ),
-            (
-                "step 1 / step 3 signals".into(),
-                vec!["autoepipolar_yaw_deg".into(), "size_error".into()],
-                false,
-            ),
-        ],
+        nonholonomic_panels(),
         Vec::new(),
+        [camera.width, camera.height],
     ))
+}
+
+/// The signal panels of `nonholonomic-epipole`'s plots.
+pub fn nonholonomic_panels() -> Vec<(String, Vec<String>, bool)> {
+    vec![
+        (
+            "epipole x (px)".into(),
+            vec![
+                "epipole_current_filtered_px".into(),
+                "epipole_current_reference_px".into(),
+                "epipole_desired_filtered_px".into(),
+                "epipole_desired_reference_px".into(),
+            ],
+            false,
+        ),
+        (
+            "step 1 / step 3 signals".into(),
+            vec!["autoepipolar_yaw_deg".into(), "size_error".into()],
+            false,
+        ),
+    ]
+}
+
+/// The signal panels of `auto-epipolar`'s plots.
+pub fn auto_epipolar_panels() -> Vec<(String, Vec<String>, bool)> {
+    vec![
+        (
+            "bitangent measures".into(),
+            vec![
+                "bitangent_determinant_cost".into(),
+                "bitangent_parallelism".into(),
+            ],
+            true,
+        ),
+        (
+            "phase signals".into(),
+            vec![
+                "autoepipolar_yaw_filtered_deg".into(),
+                "signed_parallelism_filtered".into(),
+                "centroid_distance_filtered_px".into(),
+                "refine_rotation_px".into(),
+                "refine_sideways_px".into(),
+                "refine_depth_px".into(),
+            ],
+            false,
+        ),
+    ]
 }
 
 /// Camera and scene of `auto-epipolar`, after paper 001's experiment: a 320×240 camera
@@ -283,29 +382,9 @@ pub fn run_auto_epipolar(
         result,
         &law,
         (0.02, 1.0),
-        vec![
-            (
-                "bitangent measures".into(),
-                vec![
-                    "bitangent_determinant_cost".into(),
-                    "bitangent_parallelism".into(),
-                ],
-                true,
-            ),
-            (
-                "phase signals".into(),
-                vec![
-                    "autoepipolar_yaw_filtered_deg".into(),
-                    "signed_parallelism_filtered".into(),
-                    "centroid_distance_filtered_px".into(),
-                    "refine_rotation_px".into(),
-                    "refine_sideways_px".into(),
-                    "refine_depth_px".into(),
-                ],
-                false,
-            ),
-        ],
+        auto_epipolar_panels(),
         Vec::new(),
+        [camera.width, camera.height],
     ))
 }
 
@@ -356,6 +435,7 @@ pub(crate) fn finish(
     (position_tolerance_m, heading_tolerance_deg): (f64, f64),
     signal_panels: Vec<(String, Vec<String>, bool)>,
     circles: Vec<((f64, f64), f64)>,
+    image_size: [u32; 2],
 ) -> ScenarioRun {
     let goal = PlanarPose::default();
     let final_position_error_m = result.final_pose.distance_to(&goal);
@@ -387,6 +467,18 @@ pub(crate) fn finish(
         start_x_m: start.x_m,
         start_z_m: start.z_m,
         start_heading_deg: start.heading_rad.to_degrees(),
+        sensing: "points".into(),
+        backend: "none".into(),
+        image_size,
+        steps_per_second: f64::NAN,
+        wall_time_s: f64::NAN,
+        mean_matches: mean_of(&result.recording.series("matches")),
+        mean_inliers: None,
+        frames_rendered: 0,
+        held_steps: 0,
+        stage_ms: None,
+        image_noise_grey: 0.0,
+        actuation_noise: 0.0,
     };
     ScenarioRun {
         summary,
@@ -394,7 +486,15 @@ pub(crate) fn finish(
         scene_xz: scene.points.iter().map(|p| (p[0], p[2])).collect(),
         signal_panels,
         circles,
+        pixels: None,
     }
+}
+
+fn mean_of(series: &[(f64, f64)]) -> f64 {
+    if series.is_empty() {
+        return f64::NAN;
+    }
+    series.iter().map(|p| p.1).sum::<f64>() / series.len() as f64
 }
 
 /// Writes DIR/summary.json, DIR/steps.csv and the PNG plots (trajectory.png, signals.png,
@@ -409,11 +509,11 @@ pub fn write_outputs(run: &ScenarioRun, dir: &Path) -> Result<()> {
         path: summary_path.clone(),
         message: e.to_string(),
     })?;
-    std::fs::write(&summary_path, json + "\n").map_err(|source| Error::Io {
-        path: summary_path.clone(),
-        source,
-    })?;
+    super::outputs::write_atomic(&summary_path, (json + "\n").as_bytes())?;
     run.recording.write_csv(&dir.join("steps.csv"))?;
+    if let Some(pixels) = &run.pixels {
+        write_pixel_outputs(pixels, dir)?;
+    }
 
     let rec = &run.recording;
     let xs = rec.state_series("x_m");
@@ -520,5 +620,26 @@ pub fn write_outputs(run: &ScenarioRun, dir: &Path) -> Result<()> {
         &format!("{}: errors and velocities", s.scenario),
         &panels,
         &spans,
+    )
+}
+
+/// Pixel mode's pictures: DIR/goal.png, DIR/frames/step_NNNN.png (current beside goal, with
+/// matches and epipolar lines) for the kept steps, and DIR/animation.gif of them.
+fn write_pixel_outputs(pixels: &PixelLoopResult, dir: &Path) -> Result<()> {
+    super::outputs::save_png_atomic(&pixels.goal_frame, &dir.join("goal.png"))?;
+    if pixels.kept.is_empty() {
+        return Ok(());
+    }
+    let frames = dir.join("frames");
+    std::fs::create_dir_all(&frames).map_err(|source| Error::Io {
+        path: frames.clone(),
+        source,
+    })?;
+    super::pixel_pictures::write_step_pictures(&pixels.kept, &pixels.goal_frame, &frames)?;
+    super::pixel_pictures::write_animation(
+        &pixels.kept,
+        &pixels.goal_frame,
+        &dir.join("animation.gif"),
+        120,
     )
 }

@@ -44,6 +44,8 @@ pub struct SearchScenario {
     pub picked_px: Option<[f64; 2]>,
     /// Starts the mobile camera at the fixed camera's optical centre (zero baseline).
     pub start_at_fixed_camera: bool,
+    /// Pixel mode: the object is searched for in rendered images of the mobile camera.
+    pub pixels: Option<super::pixel_scenarios::PixelOptions>,
 }
 
 impl Default for SearchScenario {
@@ -69,6 +71,7 @@ impl Default for SearchScenario {
             stop: DepthStop::default(),
             picked_px: None,
             start_at_fixed_camera: false,
+            pixels: None,
         }
     }
 }
@@ -165,6 +168,11 @@ fn mobile_start(
 
 /// Runs one search.
 pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
+    if s.pixels.is_some() {
+        return Err(Error::InvalidInput(
+            "epipolar-line-search has no pixel mode yet".into(),
+        ));
+    }
     if !(s.dt_s > 0.0 && s.max_duration_s > 0.0) {
         return Err(Error::InvalidConfig(format!(
             "dt and duration must be positive: {} s, {} s",

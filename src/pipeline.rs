@@ -1,0 +1,354 @@
+//! The servo pipeline: what a robot runs at every control step, and what the simulator runs
+//! too. It owns a front end, the estimator settings and a control law; the caller gives the
+//! goal frame once (`set_goal`) and then one current frame per step (`step`), and sends the
+//! command it gets back to the robot. Nothing in it knows about the simulator.
+//!
+//! ```text
+//!  frame ─► Frontend::match_current ─► matches ─► RANSAC (F or H) ─► inliers ─► law ─► command
+//! ```
+//!
+//! The estimate serves two ends: the law sees only the estimate's inliers (a false match near
+//! the border must not trigger keep-in-view, and must not move a centroid), and the step's
+//! report carries the geometry (F/H, epipoles, inlier count) for logging and pictures. When
+//! a frame gives too little to act on (no texture, too few matches or inliers, a dropped
+//! frame) the pipeline holds a safe command (zero) instead of calling the law, and counts it.
+
+use std::time::Instant;
+
+use image::GrayImage;
+
+use crate::control::{Command, ControlOutput, Controller, Observation, ServoCommand};
+use crate::geometry::{estimate_fundamental, estimate_homography, RansacConfig, TwoView};
+use crate::gpu::GpuContext;
+use crate::vision::frontend::{EncodeFrame, Frontend, Match};
+use crate::{Error, Result};
+
+/// Which two-view model the pipeline estimates to sort inliers from false matches.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GeometryModel {
+    /// F: a general scene seen from two positions.
+    Fundamental,
+    /// H: a planar scene (the landmark law).
+    Homography,
+}
+
+/// The estimator settings of a pipeline.
+#[derive(Debug, Clone)]
+pub struct PipelineConfig {
+    pub model: GeometryModel,
+    pub ransac: RansacConfig,
+    /// Hand the law only the estimate's inliers (all matches when the estimate fails).
+    pub inliers_only: bool,
+    /// Fewer matches (after the inlier filter) than this: the step holds a zero command.
+    pub min_observations: usize,
+}
+
+impl Default for PipelineConfig {
+    fn default() -> Self {
+        Self {
+            model: GeometryModel::Fundamental,
+            ransac: RansacConfig {
+                threshold_px: 1.5,
+                confidence: 0.995,
+                max_iterations: 1000,
+                seed: 0,
+                // A control step: the loop filters what a longer refit would add.
+                lo_schedule: vec![2.0; 3],
+                lo_samples: 4,
+                final_schedule: vec![2.0; 4],
+                ml_iterations: 0,
+                ..RansacConfig::default()
+            },
+            inliers_only: true,
+            min_observations: 8,
+        }
+    }
+}
+
+/// Wall-clock milliseconds of one step's stages (for summaries, never for recorded steps).
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StepTimings {
+    pub frontend_ms: f64,
+    pub estimate_ms: f64,
+    pub control_ms: f64,
+}
+
+/// Why a step held a zero command instead of asking the law.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Hold {
+    /// Fewer usable correspondences than `min_observations`.
+    TooFewObservations { got: usize, needed: usize },
+}
+
+impl std::fmt::Display for Hold {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Hold::TooFewObservations { got, needed } => {
+                write!(f, "{got} usable correspondences, {needed} needed")
+            }
+        }
+    }
+}
+
+/// Everything one step measured and decided.
+#[derive(Debug, Clone)]
+pub struct StepReport {
+    pub command: ServoCommand,
+    /// The law's phase after the step.
+    pub phase: &'static str,
+    /// The law reached its goal condition (the command is zero).
+    pub finished: bool,
+    /// The law stopped itself (the command is zero).
+    pub halt: Option<String>,
+    /// Set when the pipeline held a zero command without calling the law.
+    pub hold: Option<Hold>,
+    /// The front end's matches (current ↔ desired, level-0 pixels).
+    pub matches: Vec<Match>,
+    /// The two-view estimate on those matches, when it succeeded.
+    pub two_view: Option<TwoView>,
+    /// What the law was given.
+    pub observation: Observation,
+    /// The law's own measurements.
+    pub signals: Vec<(&'static str, f64)>,
+    pub timings: StepTimings,
+}
+
+impl StepReport {
+    /// Inliers of the estimate (0 without one).
+    pub fn inliers(&self) -> usize {
+        self.two_view.as_ref().map_or(0, |t| t.num_inliers)
+    }
+
+    /// The planar command, when the law drives a planar base.
+    pub fn planar(&self) -> Option<Command> {
+        match self.command {
+            ServoCommand::Planar(c) => Some(c),
+            _ => None,
+        }
+    }
+}
+
+/// A front end, an estimator and a law, fed one frame per control step.
+pub struct ServoPipeline {
+    frontend: Frontend,
+    config: PipelineConfig,
+    law: Box<dyn Controller + Send>,
+    goal_size: Option<(u32, u32)>,
+    time_s: f64,
+    steps: u64,
+    held_steps: u64,
+}
+
+impl ServoPipeline {
+    pub fn new(
+        frontend: Frontend,
+        config: PipelineConfig,
+        law: Box<dyn Controller + Send>,
+    ) -> Result<Self> {
+        config.ransac.validate()?;
+        if config.min_observations == 0 {
+            return Err(Error::InvalidConfig(
+                "min_observations must be at least 1".into(),
+            ));
+        }
+        Ok(Self {
+            frontend,
+            config,
+            law,
+            goal_size: None,
+            time_s: 0.0,
+            steps: 0,
+            held_steps: 0,
+        })
+    }
+
+    /// The goal frame: its features are computed once and matched at every step.
+    pub fn set_goal(&mut self, goal: &GrayImage) -> Result<()> {
+        self.frontend.set_desired(goal)?;
+        self.goal_size = Some(goal.dimensions());
+        Ok(())
+    }
+
+    pub fn frontend(&self) -> &Frontend {
+        &self.frontend
+    }
+
+    /// The GPU context the front end runs on (to render into, or share), if any.
+    pub fn gpu_context(&self) -> Option<std::sync::Arc<GpuContext>> {
+        self.frontend.gpu_context()
+    }
+
+    pub fn law(&self) -> &dyn Controller {
+        &*self.law
+    }
+
+    /// Steps taken, and of those how many held a zero command.
+    pub fn step_counts(&self) -> (u64, u64) {
+        (self.steps, self.held_steps)
+    }
+
+    /// One control step on a frame the caller has in memory (a camera, a file, a readback).
+    pub fn step(&mut self, frame: &GrayImage, dt_s: f64) -> Result<StepReport> {
+        self.check_frame(frame.width(), frame.height(), dt_s)?;
+        let start = Instant::now();
+        let pair = self.frontend.match_current(frame)?;
+        let frontend_ms = start.elapsed().as_secs_f64() * 1e3;
+        self.decide(pair.matches, frame.dimensions(), frontend_ms, dt_s)
+    }
+
+    /// One control step on a frame that `encode_frame` writes on the front end's GPU (an
+    /// offscreen render): the frame never leaves the device before the front end has run; it
+    /// comes back with the matches (one submission, one wait) and is returned beside the
+    /// report. Needs the GPU backend.
+    pub fn step_encoded(
+        &mut self,
+        width: u32,
+        height: u32,
+        encode_frame: &mut EncodeFrame<'_>,
+        dt_s: f64,
+    ) -> Result<(StepReport, GrayImage)> {
+        self.check_frame(width, height, dt_s)?;
+        let start = Instant::now();
+        let (pair, frame) = self
+            .frontend
+            .match_current_encoded(width, height, encode_frame)?;
+        let frontend_ms = start.elapsed().as_secs_f64() * 1e3;
+        let report = self.decide(pair.matches, (width, height), frontend_ms, dt_s)?;
+        Ok((report, frame))
+    }
+
+    /// A step without a frame (dropped, or too late): the robot holds still.
+    pub fn step_without_frame(&mut self, dt_s: f64) -> StepReport {
+        self.steps += 1;
+        self.held_steps += 1;
+        self.time_s += dt_s.max(0.0);
+        self.held_report(
+            Vec::new(),
+            None,
+            Observation::default(),
+            StepTimings::default(),
+            0,
+        )
+    }
+
+    fn check_frame(&self, width: u32, height: u32, dt_s: f64) -> Result<()> {
+        let Some(goal) = self.goal_size else {
+            return Err(Error::InvalidInput(
+                "no goal frame: call set_goal before step".into(),
+            ));
+        };
+        if goal != (width, height) {
+            return Err(Error::InvalidInput(format!(
+                "frame is {width}×{height}, the goal frame {}×{}: one camera, one size",
+                goal.0, goal.1
+            )));
+        }
+        if !(dt_s.is_finite() && dt_s > 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "control period must be > 0 s, got {dt_s}"
+            )));
+        }
+        Ok(())
+    }
+
+    fn decide(
+        &mut self,
+        matches: Vec<Match>,
+        (width, height): (u32, u32),
+        frontend_ms: f64,
+        dt_s: f64,
+    ) -> Result<StepReport> {
+        let time_s = self.time_s;
+        self.steps += 1;
+        self.time_s += dt_s;
+        let start = Instant::now();
+        let current: Vec<[f64; 2]> = matches.iter().map(|m| m.current).collect();
+        let desired: Vec<[f64; 2]> = matches.iter().map(|m| m.desired).collect();
+        let two_view = match self.config.model {
+            GeometryModel::Fundamental => {
+                estimate_fundamental(&current, &desired, &self.config.ransac)
+            }
+            GeometryModel::Homography => {
+                estimate_homography(&current, &desired, &self.config.ransac)
+            }
+        }
+        .ok();
+        let mut observation = Observation {
+            time_s,
+            image_width: width,
+            image_height: height,
+            ..Default::default()
+        };
+        let usable = two_view
+            .as_ref()
+            .filter(|t| self.config.inliers_only && t.num_inliers >= self.config.min_observations);
+        for (i, m) in matches.iter().enumerate() {
+            if usable.is_none_or(|t| t.inliers[i]) {
+                observation.current.push(m.current);
+                observation.desired.push(m.desired);
+            }
+        }
+        let estimate_ms = start.elapsed().as_secs_f64() * 1e3;
+        let mut timings = StepTimings {
+            frontend_ms,
+            estimate_ms,
+            control_ms: 0.0,
+        };
+        let got = observation.current.len();
+        if got < self.config.min_observations {
+            self.held_steps += 1;
+            return Ok(self.held_report(matches, two_view, observation, timings, got));
+        }
+        let start = Instant::now();
+        let ControlOutput {
+            command,
+            signals,
+            halt,
+        } = self.law.step(&observation, dt_s)?;
+        timings.control_ms = start.elapsed().as_secs_f64() * 1e3;
+        let finished = halt.is_none() && self.law.finished();
+        let command = if halt.is_some() || finished {
+            Command::ZERO
+        } else {
+            command
+        };
+        Ok(StepReport {
+            command: ServoCommand::Planar(command),
+            phase: self.law.phase(),
+            finished,
+            halt,
+            hold: None,
+            matches,
+            two_view,
+            observation,
+            signals,
+            timings,
+        })
+    }
+
+    fn held_report(
+        &self,
+        matches: Vec<Match>,
+        two_view: Option<TwoView>,
+        observation: Observation,
+        timings: StepTimings,
+        got: usize,
+    ) -> StepReport {
+        StepReport {
+            command: ServoCommand::Planar(Command::ZERO),
+            phase: self.law.phase(),
+            finished: false,
+            halt: None,
+            hold: Some(Hold::TooFewObservations {
+                got,
+                needed: self.config.min_observations,
+            }),
+            matches,
+            two_view,
+            observation,
+            signals: Vec::new(),
+            timings,
+        }
+    }
+}

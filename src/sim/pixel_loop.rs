@@ -1,0 +1,362 @@
+//! The closed loop from pixels for a planar base: render the current view, hand it to the
+//! servo pipeline (front end → estimator → law), execute the command with actuation noise,
+//! integrate. The law sees only what the rendered frames give; the true pose is recorded for
+//! scoring, as in `runner`.
+//!
+//! On the GPU backend the frame is rendered on the front end's device into the front end's
+//! input buffer, in the same submission as the front end's stages; on the CPU backend it is
+//! rendered by the CPU reference. Both give the same pixels, so both give the same steps.
+
+use std::time::Instant;
+
+use image::GrayImage;
+
+use super::holonomic;
+use super::pose::PlanarPose;
+use super::recorder::{Recording, StepRecord};
+use super::rng::SimRng;
+use super::runner::{Base, StopReason, COMMAND_NAMES, STATE_NAMES};
+use super::unicycle;
+use crate::control::Command;
+use crate::geometry::PinholeCamera;
+use crate::pipeline::{ServoPipeline, StepReport};
+use crate::render::{render_cpu, GpuRenderer, RenderCamera, RenderOptions, RenderScene};
+use crate::vision::frontend::Match;
+use crate::{Error, Result};
+
+/// Commands are not executed exactly: each step the speeds are scaled by 1 + N(0, σ) and the
+/// heading drifts by N(0, σ·`DRIFT_RAD_PER_UNIT`).
+#[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
+pub struct ActuationNoise {
+    /// σ of the relative speed error per step (0.02 = 2 %).
+    pub relative_sigma: f64,
+}
+
+/// Heading drift per step at `relative_sigma = 1` (rad): 2 % noise drifts 0.01° per step.
+pub const DRIFT_RAD_PER_UNIT: f64 = 0.5 * std::f64::consts::PI / 180.0;
+
+impl ActuationNoise {
+    pub fn validate(&self) -> Result<()> {
+        if !(self.relative_sigma.is_finite() && (0.0..=0.5).contains(&self.relative_sigma)) {
+            return Err(Error::InvalidInput(format!(
+                "actuation noise must be in [0, 0.5], got {}",
+                self.relative_sigma
+            )));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct PixelLoopConfig {
+    pub base: Base,
+    pub control_rate_hz: f64,
+    pub max_time_s: f64,
+    /// Seed of the image noise and the actuation noise.
+    pub seed: u64,
+    /// Supersampling and image noise of every frame (the noise seed is derived per frame).
+    pub render: RenderOptions,
+    pub actuation: ActuationNoise,
+    /// Consecutive held steps (too little in view) after which the run stops.
+    pub max_held_steps: usize,
+    /// Keep the frame and its matches of every this many steps (and the last), for pictures.
+    pub keep_every: Option<usize>,
+}
+
+/// A frame kept for pictures, with what the pipeline made of it.
+#[derive(Debug, Clone)]
+pub struct KeptFrame {
+    pub step: usize,
+    pub time_s: f64,
+    pub frame: GrayImage,
+    pub matches: Vec<Match>,
+    pub inliers: Vec<bool>,
+    pub fundamental: Option<nalgebra::Matrix3<f64>>,
+    pub phase: String,
+}
+
+/// Mean wall-clock milliseconds per step of each stage.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StageMeans {
+    pub render: f64,
+    pub frontend: f64,
+    pub estimate: f64,
+    pub control: f64,
+}
+
+#[derive(Debug, Clone)]
+pub struct PixelLoopResult {
+    pub recording: Recording,
+    pub final_pose: PlanarPose,
+    pub stop_reason: StopReason,
+    /// Smallest distance (px) of a correspondence handed to the law to the image border.
+    pub min_image_margin_px: f64,
+    pub held_steps: usize,
+    pub frames_rendered: usize,
+    pub mean_matches: f64,
+    pub mean_inliers: f64,
+    pub stage_ms: StageMeans,
+    /// Control steps per wall-clock second over the whole loop.
+    pub steps_per_second: f64,
+    pub goal_frame: GrayImage,
+    pub kept: Vec<KeptFrame>,
+}
+
+/// The render camera of a level camera on a planar base at `pose` (goal camera frame).
+pub fn planar_render_camera(camera: &PinholeCamera, pose: &PlanarPose) -> Result<RenderCamera> {
+    RenderCamera::from_heading(*camera, [pose.x_m, 0.0, pose.z_m], pose.heading_rad)
+}
+
+/// Renders what the camera at `pose` sees (CPU reference), with the frame's noise seed.
+pub fn render_view(
+    scene: &RenderScene,
+    camera: &PinholeCamera,
+    pose: &PlanarPose,
+    options: &RenderOptions,
+) -> Result<GrayImage> {
+    render_cpu(scene, &planar_render_camera(camera, pose)?, options)
+}
+
+/// The noise seed of frame `k` (u64::MAX: the goal frame) of a run seeded `seed`.
+pub fn frame_noise_seed(seed: u64, k: u64) -> u64 {
+    let mut z = seed ^ k.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ 0xF4A3_E5C1;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^ (z >> 31)
+}
+
+/// Renders frames on the backend the pipeline's front end runs on.
+enum FrameSource {
+    Cpu,
+    Gpu(Box<GpuRenderer>),
+}
+
+/// Runs `pipeline` from `start` toward the goal pose (the origin) in `scene`.
+pub fn run_pixel_loop(
+    config: &PixelLoopConfig,
+    camera: &PinholeCamera,
+    scene: &RenderScene,
+    start: PlanarPose,
+    pipeline: &mut ServoPipeline,
+) -> Result<PixelLoopResult> {
+    if !(config.control_rate_hz.is_finite() && config.control_rate_hz > 0.0) {
+        return Err(Error::InvalidConfig(format!(
+            "control rate must be > 0 Hz, got {}",
+            config.control_rate_hz
+        )));
+    }
+    config.actuation.validate()?;
+    let loop_start = Instant::now();
+    let dt = 1.0 / config.control_rate_hz;
+    let goal = PlanarPose::default();
+    let frame_options = |k: u64| RenderOptions {
+        noise_seed: frame_noise_seed(config.seed, k),
+        ..config.render
+    };
+    let goal_frame = render_view(scene, camera, &goal, &frame_options(u64::MAX))?;
+    pipeline.set_goal(&goal_frame)?;
+    let mut source = match pipeline.gpu_context() {
+        Some(ctx) => FrameSource::Gpu(Box::new(GpuRenderer::new(ctx)?)),
+        None => FrameSource::Cpu,
+    };
+    let mut rng = SimRng::new(config.seed ^ 0xAC70_A7E0);
+    let mut recording = Recording::new(&STATE_NAMES, &COMMAND_NAMES);
+    let mut pose = start;
+    let mut min_margin = f64::INFINITY;
+    let mut held_in_a_row = 0;
+    let mut held_steps = 0;
+    let mut sums = StageMeans::default();
+    let (mut match_sum, mut inlier_sum) = (0usize, 0usize);
+    let mut kept = Vec::new();
+    let max_steps = (config.max_time_s / dt).ceil() as usize;
+    let mut stop = StopReason::TimeLimit;
+    let mut steps = 0;
+    let (w, h) = (camera.width as f64, camera.height as f64);
+    for k in 0..=max_steps {
+        let time_s = k as f64 * dt;
+        let render_camera = planar_render_camera(camera, &pose)?;
+        let options = frame_options(k as u64);
+        let render_start = Instant::now();
+        let (report, frame) = match &mut source {
+            FrameSource::Cpu => {
+                let frame = render_cpu(scene, &render_camera, &options)?;
+                sums.render += render_start.elapsed().as_secs_f64() * 1e3;
+                (pipeline.step(&frame, dt)?, frame)
+            }
+            FrameSource::Gpu(renderer) => {
+                // Rendering is recorded into the front end's submission: its GPU time is part
+                // of the front end's; only the recording time counts as render here.
+                let mut render_ms = 0.0;
+                let mut encode = |_: &crate::gpu::GpuContext,
+                                  encoder: &mut wgpu::CommandEncoder,
+                                  target: &wgpu::Buffer| {
+                    let t = Instant::now();
+                    let r = renderer.encode(encoder, scene, &render_camera, &options, target);
+                    render_ms += t.elapsed().as_secs_f64() * 1e3;
+                    r
+                };
+                let out = pipeline.step_encoded(camera.width, camera.height, &mut encode, dt)?;
+                sums.render += render_ms;
+                out
+            }
+        };
+        steps += 1;
+        sums.frontend += report.timings.frontend_ms;
+        sums.estimate += report.timings.estimate_ms;
+        sums.control += report.timings.control_ms;
+        match_sum += report.matches.len();
+        inlier_sum += report.inliers();
+        for p in &report.observation.current {
+            let m = (p[0] + 0.5)
+                .min(p[1] + 0.5)
+                .min(w - 0.5 - p[0])
+                .min(h - 0.5 - p[1]);
+            min_margin = min_margin.min(m);
+        }
+        let mut series: Vec<(String, f64)> = vec![
+            ("matches".into(), report.matches.len() as f64),
+            ("inliers".into(), report.inliers() as f64),
+            (
+                "observations".into(),
+                report.observation.current.len() as f64,
+            ),
+            ("position_error_m".into(), pose.distance_to(&goal)),
+            (
+                "heading_error_deg".into(),
+                pose.heading_error_to(&goal).to_degrees(),
+            ),
+        ];
+        series.extend(report.signals.iter().map(|(n, v)| (n.to_string(), *v)));
+        if report.hold.is_some() {
+            held_steps += 1;
+            held_in_a_row += 1;
+        } else {
+            held_in_a_row = 0;
+        }
+        series.push(("held".into(), if report.hold.is_some() { 1.0 } else { 0.0 }));
+        let step_stop = if let Some(why) = &report.halt {
+            Some(StopReason::Halted(why.clone()))
+        } else if report.finished {
+            Some(StopReason::Finished)
+        } else if held_in_a_row > config.max_held_steps {
+            Some(StopReason::LostAllFeatures)
+        } else {
+            None
+        };
+        let command = planar_command(&report, config.base);
+        let keep = config
+            .keep_every
+            .is_some_and(|every| k % every.max(1) == 0 || step_stop.is_some() || k == max_steps);
+        if keep {
+            kept.push(kept_frame(k, time_s, frame, &report));
+        }
+        recording.push(StepRecord {
+            time_s,
+            state: vec![pose.x_m, pose.z_m, pose.heading_rad],
+            command: vec![
+                command.forward_mps,
+                command.lateral_mps,
+                command.yaw_rate_rps,
+            ],
+            phase: report.phase.to_string(),
+            series,
+        })?;
+        if let Some(s) = step_stop {
+            stop = s;
+            break;
+        }
+        if k == max_steps {
+            break;
+        }
+        let executed = execute(command, &config.actuation, &mut rng);
+        pose = match config.base {
+            Base::Unicycle => {
+                unicycle::integrate(pose, executed.forward_mps, executed.yaw_rate_rps, dt)
+            }
+            Base::Holonomic => holonomic::integrate(
+                pose,
+                executed.lateral_mps,
+                executed.forward_mps,
+                executed.yaw_rate_rps,
+                dt,
+            ),
+        };
+        if config.actuation.relative_sigma > 0.0 {
+            pose.heading_rad +=
+                config.actuation.relative_sigma * DRIFT_RAD_PER_UNIT * rng.gaussian();
+        }
+    }
+    let seconds = loop_start.elapsed().as_secs_f64();
+    let n = steps.max(1) as f64;
+    Ok(PixelLoopResult {
+        recording,
+        final_pose: pose,
+        stop_reason: stop,
+        min_image_margin_px: if min_margin.is_finite() {
+            min_margin
+        } else {
+            f64::NAN
+        },
+        held_steps,
+        frames_rendered: steps + 1,
+        mean_matches: match_sum as f64 / n,
+        mean_inliers: inlier_sum as f64 / n,
+        stage_ms: StageMeans {
+            render: sums.render / n,
+            frontend: sums.frontend / n,
+            estimate: sums.estimate / n,
+            control: sums.control / n,
+        },
+        steps_per_second: if seconds > 0.0 {
+            steps as f64 / seconds
+        } else {
+            f64::NAN
+        },
+        goal_frame,
+        kept,
+    })
+}
+
+/// The planar command of a step, the lateral part dropped for a unicycle.
+fn planar_command(report: &StepReport, base: Base) -> Command {
+    let command = report.planar().unwrap_or(Command::ZERO);
+    match base {
+        Base::Unicycle => Command {
+            lateral_mps: 0.0,
+            ..command
+        },
+        Base::Holonomic => command,
+    }
+}
+
+/// The command as the wheels execute it: each speed off by a relative Gaussian error.
+fn execute(command: Command, noise: &ActuationNoise, rng: &mut SimRng) -> Command {
+    if noise.relative_sigma == 0.0 {
+        return command;
+    }
+    let mut scale = || 1.0 + noise.relative_sigma * rng.gaussian();
+    Command {
+        forward_mps: command.forward_mps * scale(),
+        lateral_mps: command.lateral_mps * scale(),
+        yaw_rate_rps: command.yaw_rate_rps * scale(),
+    }
+}
+
+fn kept_frame(step: usize, time_s: f64, frame: GrayImage, report: &StepReport) -> KeptFrame {
+    let (inliers, fundamental) = match &report.two_view {
+        Some(t) => (
+            t.inliers.clone(),
+            (t.model == crate::geometry::ModelKind::Fundamental).then_some(t.matrix),
+        ),
+        None => (vec![false; report.matches.len()], None),
+    };
+    KeptFrame {
+        step,
+        time_s,
+        frame,
+        matches: report.matches.clone(),
+        inliers,
+        fundamental,
+        phase: report.phase.to_string(),
+    }
+}
