@@ -21,15 +21,96 @@
 //! error). A point that disagrees is a false match: it is dropped (leave-one-out refit) and its
 //! pixel replaced by its reprojection for the vision laws; when no consistent fit exists the law
 //! coasts on its own odometry (the commands it sent).
+//!
+//! Feature mode. A landmark seen through a real front end is not four identified corners but
+//! hundreds of texture features, a different subset at every step, some of them false matches,
+//! each with a sub-pixel goal position that moves from step to step (the refinement). So when
+//! the first observation holds more than `FEW_POINTS` matches the law pairs nothing by
+//! identity: every match's goal pixel is back-projected onto the known plane, which gives its
+//! landmark point directly, and the pose is a robust fit over all of them (Huber IRLS from the
+//! homography's decomposition, the odometry prediction and, when many matches disagree, the
+//! cheapest of `SAMPLED_SEEDS` deterministic 4-point samples; the lowest truncated-quadratic
+//! cost wins); features off by more than `FEATURE_OUTLIER_PX` are false matches. The landmark
+//! the law knows is a model of such points, one per goal-image cell, grown from every step's
+//! trusted features; its centre L (fixed at the first step) is the middle of its 5–95 %
+//! extent. The extreme points of the field-of-view constraints are robust extremes: the model
+//! reprojected with the pose estimate, `EXTREME_QUANTILE` of it left beyond each, so one stray
+//! point cannot move them and a part of the landmark that has left the image still counts
+//! where it is. The final image feedback averages (current − goal) over the trusted features.
+
+use std::collections::BTreeSet;
 
 use nalgebra::{Matrix3, Vector3};
 
 use super::{check_positive, Command, ControlOutput, Controller, Observation};
 use crate::geometry::homography;
 use crate::geometry::PinholeCamera;
-use crate::sim::pose::{wrap_angle, PlanarPose};
-use crate::sim::unicycle;
 use crate::{Error, Result};
+
+/// The law's pose of the base in the goal camera's frame: position in the floor plane (x right,
+/// z forward) and heading (0 = the goal's, positive turns the optical axis toward +x), the
+/// camera level at y = 0. The simulator's `sim::pose::PlanarPose` has the same convention; the
+/// law keeps its own so that `control` needs nothing from `sim`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct PlanarPose {
+    pub x_m: f64,
+    pub z_m: f64,
+    pub heading_rad: f64,
+}
+
+impl PlanarPose {
+    pub fn new(x_m: f64, z_m: f64, heading_rad: f64) -> Self {
+        Self {
+            x_m,
+            z_m,
+            heading_rad,
+        }
+    }
+
+    /// A goal-frame point in this camera's frame.
+    pub fn camera_from_world(&self, world: [f64; 3]) -> [f64; 3] {
+        let (s, c) = self.heading_rad.sin_cos();
+        let dx = world[0] - self.x_m;
+        let dz = world[2] - self.z_m;
+        [c * dx - s * dz, world[1], s * dx + c * dz]
+    }
+
+    pub fn distance_to(&self, other: &PlanarPose) -> f64 {
+        (self.x_m - other.x_m).hypot(self.z_m - other.z_m)
+    }
+}
+
+/// An angle wrapped to (−π, π].
+fn wrap_angle(a: f64) -> f64 {
+    let tau = std::f64::consts::TAU;
+    let mut w = a % tau;
+    if w > std::f64::consts::PI {
+        w -= tau;
+    } else if w <= -std::f64::consts::PI {
+        w += tau;
+    }
+    w
+}
+
+/// The unicycle's motion over `dt_s` at constant speeds (an arc, or a segment when ω ≈ 0):
+/// the law's odometry from the commands it sent.
+fn integrate_unicycle(
+    pose: PlanarPose,
+    forward_mps: f64,
+    yaw_rate_rps: f64,
+    dt_s: f64,
+) -> PlanarPose {
+    let h0 = pose.heading_rad;
+    let h1 = h0 + yaw_rate_rps * dt_s;
+    let (dx, dz) = if yaw_rate_rps.abs() < 1e-9 {
+        let hm = 0.5 * (h0 + h1);
+        (forward_mps * dt_s * hm.sin(), forward_mps * dt_s * hm.cos())
+    } else {
+        let r = forward_mps / yaw_rate_rps;
+        (r * (h0.cos() - h1.cos()), r * (h1.sin() - h0.sin()))
+    };
+    PlanarPose::new(pose.x_m + dx, pose.z_m + dz, h1)
+}
 
 /// Gains and limits (the paper's λ_v, λ_ω, ε and margins a).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -141,6 +222,92 @@ struct Landmark {
     r_goal: f64,
     /// Mean (v − c_y)/Z over the goal image: px of vertical image motion per metre forward.
     v_per_metre: f64,
+    /// Texture features (feature mode, see the module notes) rather than a few identified
+    /// points.
+    features: bool,
+    /// Feature mode: the goal-image cells (`MODEL_CELL_PX`) that already hold a model point.
+    cells: BTreeSet<(i64, i64)>,
+}
+
+/// A first observation of at most this many matches is a landmark identified point by point
+/// (the paper's four corners); one of more is texture features (feature mode).
+const FEW_POINTS: usize = 6;
+/// Feature mode: reprojection error (px) above which a feature is taken for a false match.
+const FEATURE_OUTLIER_PX: f64 = 4.0;
+/// Feature mode: Huber scale (px) of the robust pose fit.
+const FEATURE_HUBER_PX: f64 = 1.5;
+/// Feature mode: the fewest trusted features, and the smallest trusted fraction, for a pose.
+const MIN_FEATURE_INLIERS: usize = 6;
+const MIN_FEATURE_INLIER_FRACTION: f64 = 0.4;
+/// Feature mode: fraction of the model's reprojected points left beyond each robust extreme.
+const EXTREME_QUANTILE: f64 = 0.02;
+/// Feature mode: side (px) of the goal-image cells of which each holds one model point.
+const MODEL_CELL_PX: f64 = 2.0;
+/// Feature mode: the most model points kept.
+const MAX_MODEL_POINTS: usize = 5000;
+
+/// Feature mode: minimal (4-point) samples drawn when the first fits leave many outliers.
+const SAMPLED_SEEDS: u64 = 64;
+
+/// The `k`-th deterministic sample of 4 distinct indices below `n` (n ≥ 4).
+fn minimal_sample(n: usize, k: u64) -> [usize; 4] {
+    let mut z =
+        k.wrapping_mul(0x9E37_79B9_7F4A_7C15) ^ (n as u64).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    let mut next = || {
+        z = z.wrapping_add(0x9E37_79B9_7F4A_7C15);
+        let mut x = z;
+        x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+        x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+        ((x ^ (x >> 31)) % n as u64) as usize
+    };
+    let mut sample = [0; 4];
+    let mut filled = 0;
+    while filled < 4 {
+        let i = next();
+        if !sample[..filled].contains(&i) {
+            sample[filled] = i;
+            filled += 1;
+        }
+    }
+    sample
+}
+
+/// One step's features (feature mode): back-projected goal pixels and what was seen.
+#[derive(Debug, Clone, Default)]
+struct Features {
+    points: Vec<[f64; 3]>,
+    current: Vec<[f64; 2]>,
+    desired: Vec<[f64; 2]>,
+    /// Depth (m) of each point in the goal camera.
+    goal_depth: Vec<f64>,
+}
+
+/// What a step measured: identified points, or features.
+enum Measured {
+    Points(Vec<Option<[f64; 2]>>),
+    Features(Features),
+}
+
+impl Measured {
+    fn len(&self) -> usize {
+        match self {
+            Measured::Points(m) => m.iter().filter(|m| m.is_some()).count(),
+            Measured::Features(f) => f.points.len(),
+        }
+    }
+}
+
+/// An extreme landmark point of the image: its column and its range (m) from the camera.
+#[derive(Debug, Clone, Copy)]
+struct Extreme {
+    u: f64,
+    range_m: f64,
+}
+
+/// The value at quantile `q` (0..=1) of `sorted` (ascending, not empty), by rank.
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    let k = (q * (sorted.len() - 1) as f64).round() as usize;
+    sorted[k.min(sorted.len() - 1)]
 }
 
 /// Reprojection error (px) above which a point is taken for a false match.
@@ -223,8 +390,76 @@ impl LandmarkFov {
         self.outliers_rejected
     }
 
+    /// The point of the landmark plane that goal pixel `d` shows, and its goal depth.
+    fn back_project(&self, d: [f64; 2]) -> Option<([f64; 3], f64)> {
+        let ray = self.camera.unproject(d, 1.0);
+        if !(ray[1] * self.plane_height_m > 1e-6) {
+            return None;
+        }
+        let depth = self.plane_height_m / ray[1];
+        Some(([ray[0] * depth, self.plane_height_m, depth], depth))
+    }
+
+    /// The goal-image cell of a model point.
+    fn model_cell(d: [f64; 2]) -> (i64, i64) {
+        (
+            (d[0] / MODEL_CELL_PX).floor() as i64,
+            (d[1] / MODEL_CELL_PX).floor() as i64,
+        )
+    }
+
+    /// Feature mode: the landmark from the first step's features. Goal pixels above the
+    /// horizon are no landmark point and are left out.
+    fn learn_features(&self, desired: &[[f64; 2]]) -> Result<Landmark> {
+        let mut cells = BTreeSet::new();
+        let (mut kept, mut points) = (Vec::new(), Vec::new());
+        for d in desired {
+            if let Some((p, _)) = self.back_project(*d) {
+                if cells.insert(Self::model_cell(*d)) {
+                    kept.push(*d);
+                    points.push(p);
+                }
+            }
+        }
+        if points.len() < 4 {
+            return Err(Error::InvalidInput(format!(
+                "the goal image shows {} landmark features below the horizon; the homography \
+                 needs 4",
+                points.len()
+            )));
+        }
+        let sorted = |k: usize| {
+            let mut v: Vec<f64> = points.iter().map(|p: &[f64; 3]| p[k]).collect();
+            v.sort_by(f64::total_cmp);
+            v
+        };
+        let (xs, zs) = (sorted(0), sorted(2));
+        let mid = |v: &[f64]| 0.5 * (quantile(v, 0.05) + quantile(v, 0.95));
+        let (cx, cz) = (mid(&xs), mid(&zs));
+        let v_per_metre = kept
+            .iter()
+            .zip(&points)
+            .map(|(d, p)| (d[1] - self.camera.cy) / p[2])
+            .sum::<f64>()
+            / points.len() as f64;
+        Ok(Landmark {
+            desired: kept,
+            points,
+            centre_xz: (cx, cz),
+            r_goal: cx.hypot(cz),
+            v_per_metre,
+            features: true,
+            cells,
+        })
+    }
+
     /// Reconstructs the landmark from its goal image: back-projection onto the known plane.
     fn learn_landmark(&self, desired: &[[f64; 2]]) -> Result<Landmark> {
+        // A front end hands over the matches of many texture features (a pipeline at least
+        // its minimum, 8), a point sensor at most one match per landmark point.
+        if desired.len() > FEW_POINTS {
+            return self.learn_features(desired);
+        }
         let mut unique: Vec<[f64; 2]> = Vec::new();
         for d in desired {
             if unique
@@ -263,6 +498,8 @@ impl LandmarkFov {
             centre_xz: (cx, cz),
             r_goal: cx.hypot(cz),
             v_per_metre,
+            features: false,
+            cells: BTreeSet::new(),
         })
     }
 
@@ -298,14 +535,14 @@ impl LandmarkFov {
     fn refine(
         &self,
         start: PlanarPose,
+        points: &[[f64; 3]],
         measured: &[Option<[f64; 2]>],
         used: &[usize],
     ) -> Option<(PlanarPose, Vec<f64>)> {
-        let lm = self.landmark.as_ref()?;
         let residuals = |p: &PlanarPose| -> Option<Vec<f64>> {
             let mut r = Vec::with_capacity(2 * used.len());
             for &i in used {
-                let px = self.project(p, lm.points[i])?;
+                let px = self.project(p, points[i])?;
                 let m = measured[i]?;
                 r.push(px[0] - m[0]);
                 r.push(px[1] - m[1]);
@@ -350,8 +587,8 @@ impl LandmarkFov {
                 break;
             }
         }
-        let errors = (0..lm.points.len())
-            .map(|i| match (measured[i], self.project(&pose, lm.points[i])) {
+        let errors = (0..points.len())
+            .map(|i| match (measured[i], self.project(&pose, points[i])) {
                 (Some(m), Some(p)) => (p[0] - m[0]).hypot(p[1] - m[1]),
                 _ => f64::NAN,
             })
@@ -403,7 +640,7 @@ impl LandmarkFov {
         let mut chosen: Option<(PlanarPose, Vec<f64>, f64, usize)> = None;
         for (k, used) in subsets.iter().enumerate().filter(|(_, s)| s.len() >= 3) {
             for seed in &seeds {
-                if let Some((pose, errors)) = self.refine(*seed, measured, used) {
+                if let Some((pose, errors)) = self.refine(*seed, &lm.points, measured, used) {
                     let worst = used.iter().map(|&i| errors[i]).fold(0.0, f64::max);
                     let near_prediction = predicted.is_none_or(|p| {
                         p.distance_to(&pose) < 0.25
@@ -429,6 +666,218 @@ impl LandmarkFov {
         Some((pose, trusted))
     }
 
+    /// Feature mode: Huber IRLS (Gauss–Newton on x, z, heading) of the pose that projects
+    /// `points` to `pixels`, from `start`; returns the pose and every point's reprojection
+    /// error (∞ behind the camera). Residuals beyond 3× `FEATURE_OUTLIER_PX` weigh nothing
+    /// after the first iterations.
+    fn robust_fit(
+        &self,
+        start: PlanarPose,
+        points: &[[f64; 3]],
+        pixels: &[[f64; 2]],
+    ) -> Option<(PlanarPose, Vec<f64>)> {
+        let residual = |p: &PlanarPose, i: usize| -> Option<[f64; 2]> {
+            let px = self.project(p, points[i])?;
+            Some([px[0] - pixels[i][0], px[1] - pixels[i][1]])
+        };
+        let steps = [1e-6, 1e-6, 1e-7];
+        let mut pose = start;
+        for iteration in 0..12 {
+            let mut jtj = Matrix3::<f64>::zeros();
+            let mut jtr = Vector3::<f64>::zeros();
+            let mut used = 0;
+            for i in 0..points.len() {
+                let Some(r0) = residual(&pose, i) else {
+                    continue;
+                };
+                let norm = r0[0].hypot(r0[1]);
+                if iteration >= 3 && norm > 3.0 * FEATURE_OUTLIER_PX {
+                    continue;
+                }
+                let w = if norm <= FEATURE_HUBER_PX {
+                    1.0
+                } else {
+                    FEATURE_HUBER_PX / norm
+                };
+                let mut jac = [[0.0; 3]; 2];
+                let mut ok = true;
+                for (k, h) in steps.iter().enumerate() {
+                    let mut p = pose;
+                    match k {
+                        0 => p.x_m += h,
+                        1 => p.z_m += h,
+                        _ => p.heading_rad += h,
+                    }
+                    match residual(&p, i) {
+                        Some(r1) => {
+                            jac[0][k] = (r1[0] - r0[0]) / h;
+                            jac[1][k] = (r1[1] - r0[1]) / h;
+                        }
+                        None => ok = false,
+                    }
+                }
+                if !ok {
+                    continue;
+                }
+                used += 1;
+                for (row, r) in jac.iter().zip(r0) {
+                    for a in 0..3 {
+                        jtr[a] += w * row[a] * r;
+                        for b in 0..3 {
+                            jtj[(a, b)] += w * row[a] * row[b];
+                        }
+                    }
+                }
+            }
+            if used < 3 {
+                return None;
+            }
+            for a in 0..3 {
+                jtj[(a, a)] *= 1.0 + 1e-9;
+            }
+            let delta = jtj.try_inverse()? * jtr;
+            pose.x_m -= delta[0];
+            pose.z_m -= delta[1];
+            pose.heading_rad -= delta[2];
+            if !delta.iter().all(|d| d.is_finite()) {
+                return None;
+            }
+            if delta.norm() < 1e-10 {
+                break;
+            }
+        }
+        let errors = (0..points.len())
+            .map(|i| residual(&pose, i).map_or(f64::INFINITY, |r| r[0].hypot(r[1])))
+            .collect();
+        Some((pose, errors))
+    }
+
+    /// Feature mode: the pose and the trusted features; `None` when nothing consistent exists.
+    fn estimate_features(
+        &mut self,
+        features: &Features,
+        predicted: Option<PlanarPose>,
+        extra_seeds: &[PlanarPose],
+    ) -> Option<(PlanarPose, Vec<bool>)> {
+        let n = features.points.len();
+        let mut seeds: Vec<PlanarPose> = predicted
+            .into_iter()
+            .chain(extra_seeds.iter().copied())
+            .collect();
+        if n >= 4 {
+            if let Some(p) = homography::dlt(&features.current, &features.desired, None)
+                .ok()
+                .and_then(|h| self.pose_from_homography(&h))
+            {
+                seeds.insert(0, p);
+            }
+        }
+        // The lowest truncated-quadratic cost (MSAC) wins.
+        let cost_of = |errors: &[f64]| -> f64 {
+            errors
+                .iter()
+                .map(|e| e.min(FEATURE_OUTLIER_PX).powi(2))
+                .sum()
+        };
+        let near_prediction = |pose: &PlanarPose| {
+            predicted.is_none_or(|p| {
+                p.distance_to(pose) < 0.25
+                    && wrap_angle(p.heading_rad - pose.heading_rad).abs() < 0.2
+            })
+        };
+        let mut chosen: Option<(PlanarPose, Vec<f64>, f64)> = None;
+        let consider = |chosen: &mut Option<(PlanarPose, Vec<f64>, f64)>, seed: PlanarPose| {
+            if let Some((pose, errors)) = self.robust_fit(seed, &features.points, &features.current)
+            {
+                let cost = cost_of(&errors);
+                if near_prediction(&pose) && chosen.as_ref().is_none_or(|c| cost < c.2) {
+                    *chosen = Some((pose, errors, cost));
+                }
+            }
+        };
+        for seed in &seeds {
+            consider(&mut chosen, *seed);
+        }
+        // Many false matches (the pipeline hands over every match when its estimate fails):
+        // seeds from minimal samples too, the few cheapest at their own pose refined.
+        let inlier_fraction = |c: &(PlanarPose, Vec<f64>, f64)| {
+            c.1.iter().filter(|e| **e <= FEATURE_OUTLIER_PX).count() as f64 / n as f64
+        };
+        if n >= 8 && chosen.as_ref().is_none_or(|c| inlier_fraction(c) < 0.6) {
+            let mut sampled: Vec<(f64, PlanarPose)> = Vec::new();
+            for k in 0..SAMPLED_SEEDS {
+                let sample = minimal_sample(n, k);
+                let cur: Vec<[f64; 2]> = sample.iter().map(|&i| features.current[i]).collect();
+                let des: Vec<[f64; 2]> = sample.iter().map(|&i| features.desired[i]).collect();
+                let Some(seed) = homography::dlt(&cur, &des, None)
+                    .ok()
+                    .and_then(|h| self.pose_from_homography(&h))
+                else {
+                    continue;
+                };
+                let errors: Vec<f64> = (0..n)
+                    .map(|i| {
+                        self.project(&seed, features.points[i])
+                            .map_or(f64::INFINITY, |p| {
+                                (p[0] - features.current[i][0]).hypot(p[1] - features.current[i][1])
+                            })
+                    })
+                    .collect();
+                sampled.push((cost_of(&errors), seed));
+            }
+            sampled.sort_by(|a, b| a.0.total_cmp(&b.0));
+            for (_, seed) in sampled.into_iter().take(4) {
+                consider(&mut chosen, seed);
+            }
+        }
+        let (pose, errors, _) = chosen?;
+        let trusted: Vec<bool> = errors.iter().map(|e| *e <= FEATURE_OUTLIER_PX).collect();
+        let count = trusted.iter().filter(|t| **t).count();
+        self.fit_worst_px = errors
+            .iter()
+            .copied()
+            .filter(|e| *e <= FEATURE_OUTLIER_PX)
+            .fold(0.0, f64::max);
+        if count < MIN_FEATURE_INLIERS || (count as f64) < MIN_FEATURE_INLIER_FRACTION * n as f64 {
+            return None;
+        }
+        Some((pose, trusted))
+    }
+
+    fn estimate(
+        &mut self,
+        measured: &Measured,
+        predicted: Option<PlanarPose>,
+        extra_seeds: &[PlanarPose],
+    ) -> Option<(PlanarPose, Vec<bool>)> {
+        match measured {
+            Measured::Points(m) => self.estimate_pose(m, predicted, extra_seeds),
+            Measured::Features(f) => self.estimate_features(f, predicted, extra_seeds),
+        }
+    }
+
+    /// Feature mode: the robust extremes (leftmost, rightmost) of the model seen from `pose`.
+    fn feature_extremes(&self, lm: &Landmark, pose: &PlanarPose) -> Option<(Extreme, Extreme)> {
+        let mut seen: Vec<(f64, f64)> = lm
+            .points
+            .iter()
+            .filter_map(|&p| {
+                let c = pose.camera_from_world(p);
+                self.project(pose, p).map(|px| (px[0], c[0].hypot(c[2])))
+            })
+            .collect();
+        if seen.is_empty() {
+            return None;
+        }
+        seen.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let k = ((EXTREME_QUANTILE * seen.len() as f64).floor() as usize).min(seen.len() - 1);
+        let at = |i: usize| Extreme {
+            u: seen[i].0,
+            range_m: seen[i].1,
+        };
+        Some((at(k), at(seen.len() - 1 - k)))
+    }
+
     /// Yaw rate holding a point at `target` bearing: feedforward of its drift plus feedback.
     fn hold_bearing(&self, v: f64, bearing: f64, range_m: f64, target: f64) -> f64 {
         v * bearing.sin() / range_m.max(0.1) + self.gains.lambda_omega * (bearing - target)
@@ -451,40 +900,64 @@ impl Controller for LandmarkFov {
             .clone()
             .ok_or_else(|| Error::Degenerate("no landmark".into()))?;
         let n = lm.points.len();
-        // Identify each match by its goal pixel (the landmark's points are few and distinct).
-        let mut measured: Vec<Option<[f64; 2]>> = vec![None; n];
-        for (c, d) in observation.current.iter().zip(&observation.desired) {
-            if let Some(i) =
-                (0..n).find(|&i| (lm.desired[i][0] - d[0]).hypot(lm.desired[i][1] - d[1]) < 1.0)
-            {
-                measured[i] = Some(*c);
+        let measured = if lm.features {
+            // Each match's goal pixel gives its landmark point (the known plane).
+            let mut f = Features::default();
+            for (c, d) in observation.current.iter().zip(&observation.desired) {
+                if let Some((p, depth)) = self.back_project(*d) {
+                    f.points.push(p);
+                    f.current.push(*c);
+                    f.desired.push(*d);
+                    f.goal_depth.push(depth);
+                }
             }
-        }
-        let visible = measured.iter().filter(|m| m.is_some()).count();
+            Measured::Features(f)
+        } else {
+            // Identify each match by its goal pixel (the landmark's points are few and
+            // distinct).
+            let mut measured: Vec<Option<[f64; 2]>> = vec![None; n];
+            for (c, d) in observation.current.iter().zip(&observation.desired) {
+                if let Some(i) =
+                    (0..n).find(|&i| (lm.desired[i][0] - d[0]).hypot(lm.desired[i][1] - d[1]) < 1.0)
+                {
+                    measured[i] = Some(*c);
+                }
+            }
+            Measured::Points(measured)
+        };
+        let visible = measured.len();
         let mut signals: Vec<(&'static str, f64)> =
             vec![("landmark_points_visible", visible as f64)];
-        if visible < 3 {
+        let needed = if lm.features { 4 } else { 3 };
+        if visible < needed {
             self.pose = None;
             return Ok(ControlOutput::halt(
-                format!("landmark lost: {visible} of {n} points in the image, the pose needs 3"),
+                if lm.features {
+                    format!(
+                        "landmark lost: {visible} of its features in the image, the pose needs \
+                         {needed}"
+                    )
+                } else {
+                    format!("landmark lost: {visible} of {n} points in the image, the pose needs 3")
+                },
                 signals,
             ));
         }
         let predicted = self.pose.map(|p| {
-            unicycle::integrate(
+            integrate_unicycle(
                 p,
                 self.last_command.forward_mps,
                 self.last_command.yaw_rate_rps,
                 dt_s,
             )
         });
-        let mut estimate = self.estimate_pose(&measured, predicted, &[]);
+        let mut estimate = self.estimate(&measured, predicted, &[]);
         // A fit free of the prediction's gate, to acquire the first pose and to recover when the
         // prediction went wrong: it counts only when two consecutive ones agree.
         let mut fresh = false;
         if estimate.is_none() || !self.started {
             let extra: Vec<PlanarPose> = predicted.into_iter().chain(self.last_free_fit).collect();
-            let free = self.estimate_pose(&measured, None, &extra);
+            let free = self.estimate(&measured, None, &extra);
             let agrees = match (&free, self.last_free_fit) {
                 (Some((p, _)), Some(q)) => {
                     p.distance_to(&q) < 0.15
@@ -525,17 +998,20 @@ impl Controller for LandmarkFov {
                 fresh = true;
             }
         }
+        let slots = match &measured {
+            Measured::Points(_) => n,
+            Measured::Features(f) => f.points.len(),
+        };
         let (pose, trusted) = match estimate {
             Some(found) => {
                 self.coast_steps = 0;
-                let visible_now = measured.iter().filter(|m| m.is_some()).count();
-                self.outliers_rejected += visible_now - found.1.iter().filter(|t| **t).count();
+                self.outliers_rejected += visible - found.1.iter().filter(|t| **t).count();
                 found
             }
             None => {
                 self.coast_steps += 1;
                 match predicted {
-                    Some(p) if self.coast_steps <= MAX_COAST_STEPS => (p, vec![false; n]),
+                    Some(p) if self.coast_steps <= MAX_COAST_STEPS => (p, vec![false; slots]),
                     _ => {
                         return Ok(ControlOutput::halt(
                             format!(
@@ -573,27 +1049,62 @@ impl Controller for LandmarkFov {
         let r_min = lm.r_goal;
         let r_max = g.r_max_factor * lm.r_goal;
 
-        // Image points: measured where trusted, reprojected otherwise.
-        let pixels: Vec<[f64; 2]> = (0..n)
-            .map(|i| match measured[i] {
-                Some(m) if trusted[i] => m,
-                _ => self
-                    .project(&pose, lm.points[i])
-                    .unwrap_or([self.camera.cx, self.camera.cy]),
-            })
-            .collect();
-        let right = (0..n)
-            .max_by(|&a, &b| pixels[a][0].total_cmp(&pixels[b][0]))
-            .unwrap_or(0);
-        let left = (0..n)
-            .min_by(|&a, &b| pixels[a][0].total_cmp(&pixels[b][0]))
-            .unwrap_or(0);
+        // The extreme landmark points (u1 rightmost, u2 leftmost), and the pairs (current,
+        // goal pixel) of the final image feedback with the image motion per metre forward.
+        let (left, right, pairs, v_per_metre) = match &measured {
+            Measured::Points(measured) => {
+                // Image points: measured where trusted, reprojected otherwise.
+                let pixels: Vec<[f64; 2]> = (0..n)
+                    .map(|i| match measured[i] {
+                        Some(m) if trusted[i] => m,
+                        _ => self
+                            .project(&pose, lm.points[i])
+                            .unwrap_or([self.camera.cx, self.camera.cy]),
+                    })
+                    .collect();
+                let range_of = |i: usize| {
+                    let c = pose.camera_from_world(lm.points[i]);
+                    c[0].hypot(c[2])
+                };
+                let extreme = |i: usize| Extreme {
+                    u: pixels[i][0],
+                    range_m: range_of(i),
+                };
+                let right = (0..n)
+                    .max_by(|&a, &b| pixels[a][0].total_cmp(&pixels[b][0]))
+                    .unwrap_or(0);
+                let left = (0..n)
+                    .min_by(|&a, &b| pixels[a][0].total_cmp(&pixels[b][0]))
+                    .unwrap_or(0);
+                let pairs: Vec<([f64; 2], [f64; 2])> = (0..n)
+                    .filter(|&i| measured[i].is_some() && trusted[i])
+                    .map(|i| (pixels[i], lm.desired[i]))
+                    .collect();
+                (extreme(left), extreme(right), pairs, lm.v_per_metre)
+            }
+            Measured::Features(f) => {
+                let centre = Extreme {
+                    u: self.camera.cx,
+                    range_m: r,
+                };
+                let (left, right) = self
+                    .feature_extremes(&lm, &pose)
+                    .unwrap_or((centre, centre));
+                let used: Vec<usize> = (0..f.points.len()).filter(|&i| trusted[i]).collect();
+                let pairs = used.iter().map(|&i| (f.current[i], f.desired[i])).collect();
+                let v_per_metre = if used.is_empty() {
+                    lm.v_per_metre
+                } else {
+                    used.iter()
+                        .map(|&i| (f.desired[i][1] - self.camera.cy) / f.goal_depth[i])
+                        .sum::<f64>()
+                        / used.len() as f64
+                };
+                (left, right, pairs, v_per_metre)
+            }
+        };
         let u_right_target = self.camera.width as f64 - 0.5 - g.margin_px;
         let u_left_target = g.margin_px - 0.5;
-        let range_of = |i: usize| {
-            let c = pose.camera_from_world(lm.points[i]);
-            c[0].hypot(c[2])
-        };
 
         if first_step {
             self.direction = if theta >= 0.0 { 1.0 } else { -1.0 };
@@ -618,8 +1129,8 @@ impl Controller for LandmarkFov {
 
         // Switching surfaces (paper 004, Fig. 5).
         let edge_error = |edge: Edge| {
-            let (i, t) = edge_point(edge);
-            pixels[i][0] - t
+            let (e, t) = edge_point(edge);
+            e.u - t
         };
         self.mode = match self.mode {
             Mode::RotateToBackEdge if edge_error(back_edge).abs() < EDGE_TOLERANCE_PX => {
@@ -648,10 +1159,10 @@ impl Controller for LandmarkFov {
                 } else {
                     forward_edge
                 };
-                let (i, target) = edge_point(edge);
-                let bearing = bearing_of(&self.camera, pixels[i][0]);
+                let (e, target) = edge_point(edge);
+                let bearing = bearing_of(&self.camera, e.u);
                 let target_bearing = bearing_of(&self.camera, target);
-                let w = self.hold_bearing(0.0, bearing, range_of(i), target_bearing);
+                let w = self.hold_bearing(0.0, bearing, e.range_m, target_bearing);
                 command.yaw_rate_rps = w + g.epsilon_omega * w.signum();
             }
             Mode::DriveBackward | Mode::DriveForward => {
@@ -667,11 +1178,11 @@ impl Controller for LandmarkFov {
                     )
                 };
                 let v = theta_cap(v.clamp(-g.max_speed_mps, g.max_speed_mps));
-                let (i, target) = edge_point(edge);
-                let bearing = bearing_of(&self.camera, pixels[i][0]);
+                let (e, target) = edge_point(edge);
+                let bearing = bearing_of(&self.camera, e.u);
                 command.forward_mps = v;
                 command.yaw_rate_rps =
-                    self.hold_bearing(v, bearing, range_of(i), bearing_of(&self.camera, target));
+                    self.hold_bearing(v, bearing, e.range_m, bearing_of(&self.camera, target));
             }
             Mode::Radial => {
                 let e_r = r - lm.r_goal;
@@ -695,16 +1206,12 @@ impl Controller for LandmarkFov {
                 }
             }
             Mode::ImageFeedback => {
-                let used: Vec<usize> = (0..n)
-                    .filter(|&i| measured[i].is_some() && trusted[i])
-                    .collect();
-                if !used.is_empty() {
-                    let m = used.len() as f64;
+                if !pairs.is_empty() {
+                    let m = pairs.len() as f64;
                     let mut e = (0.0, 0.0);
-                    for &i in &used {
-                        let c = pixels[i];
-                        e.0 += (c[0] - lm.desired[i][0]) / m;
-                        e.1 += (c[1] - lm.desired[i][1]) / m;
+                    for (c, d) in &pairs {
+                        e.0 += (c[0] - d[0]) / m;
+                        e.1 += (c[1] - d[1]) / m;
                     }
                     let f = self
                         .image_error_filtered
@@ -713,7 +1220,7 @@ impl Controller for LandmarkFov {
                     signals.push(("image_error_u_px", e.0));
                     signals.push(("image_error_v_px", e.1));
                     command.yaw_rate_rps = g.k_image * e.0 / self.camera.fx;
-                    command.forward_mps = -g.k_image * e.1 / lm.v_per_metre;
+                    command.forward_mps = -g.k_image * e.1 / v_per_metre;
                     self.image_feedback_time_s += dt_s;
                     if self.image_feedback_time_s > 1.5 && f.0.abs() < 0.3 && f.1.abs() < 0.3 {
                         self.mode = Mode::Done;
@@ -726,14 +1233,30 @@ impl Controller for LandmarkFov {
         let command = command.saturated(g.max_speed_mps, g.max_yaw_rate_rps);
         self.last_command = command;
 
+        // Feature mode: the trusted features of a vision fit extend the model.
+        if let (Measured::Features(f), Some(model)) = (&measured, self.landmark.as_mut()) {
+            if self.coast_steps == 0 {
+                for i in (0..f.points.len()).filter(|&i| trusted[i]) {
+                    if model.points.len() >= MAX_MODEL_POINTS {
+                        break;
+                    }
+                    if model.cells.insert(Self::model_cell(f.desired[i])) {
+                        model.points.push(f.points[i]);
+                        model.desired.push(f.desired[i]);
+                    }
+                }
+            }
+            signals.push(("model_points", model.points.len() as f64));
+        }
+
         signals.extend([
             ("r_est_m", r),
             ("theta_est_deg", theta.to_degrees()),
             ("psi_est_deg", pose.heading_rad.to_degrees()),
             ("e_r_m", r - lm.r_goal),
             ("e_theta_deg", theta.to_degrees()),
-            ("u1_rightmost_px", pixels[right][0]),
-            ("u2_leftmost_px", pixels[left][0]),
+            ("u1_rightmost_px", right.u),
+            ("u2_leftmost_px", left.u),
             ("u_right_margin_px", u_right_target),
             ("u_left_margin_px", u_left_target),
             ("r_min_m", r_min),
@@ -814,6 +1337,71 @@ mod tests {
         let (pose, trusted) = law.estimate_pose(&measured, None, &[]).unwrap();
         assert_eq!(trusted, vec![true, true, false, true]);
         assert!(pose.distance_to(&truth) < 1e-6);
+    }
+
+    /// A textured landmark: a grid of floor points seen from the goal and from `pose`, every
+    /// third current pixel (from the 10th on) replaced by a false match.
+    fn feature_views(law: &LandmarkFov, pose: &PlanarPose) -> (Vec<[f64; 2]>, Vec<[f64; 2]>) {
+        let h = law.plane_height_m;
+        let goal = PlanarPose::default();
+        let (mut cur, mut des) = (Vec::new(), Vec::new());
+        for i in 0..15 {
+            for j in 0..15 {
+                let p = [-0.3 + 0.04 * i as f64, h, 0.9 + 0.04 * j as f64];
+                let (Some(d), Some(c)) = (law.project(&goal, p), law.project(pose, p)) else {
+                    continue;
+                };
+                let k = des.len();
+                des.push(d);
+                cur.push(if k >= 10 && k.is_multiple_of(3) {
+                    [(37 * k % 600) as f64, (53 * k % 200 + 250) as f64]
+                } else {
+                    c
+                });
+            }
+        }
+        (cur, des)
+    }
+
+    #[test]
+    fn texture_features_give_the_pose_despite_false_matches() {
+        let camera = PinholeCamera::new(380.0, 380.0, 319.5, 239.5, 640, 480).unwrap();
+        let mut law = LandmarkFov::new(LandmarkFovGains::default(), camera, 0.3).unwrap();
+        let truth = PlanarPose::new(-0.2, -0.3, 0.15);
+        let (cur, des) = feature_views(&law, &truth);
+        let lm = law.learn_landmark(&des).unwrap();
+        assert!(lm.features && lm.points.len() == des.len());
+        // The 5–95 % middle of the grid is its centre.
+        assert!((lm.centre_xz.0 - -0.02).abs() < 0.02 && (lm.centre_xz.1 - 1.18).abs() < 0.02);
+        law.landmark = Some(lm.clone());
+        let mut features = Features::default();
+        for (c, d) in cur.iter().zip(&des) {
+            let (p, depth) = law.back_project(*d).unwrap();
+            features.points.push(p);
+            features.current.push(*c);
+            features.desired.push(*d);
+            features.goal_depth.push(depth);
+        }
+        let (pose, trusted) = law.estimate_features(&features, None, &[]).unwrap();
+        assert!(pose.distance_to(&truth) < 1e-6, "{pose:?}");
+        assert!(wrap_angle(pose.heading_rad - truth.heading_rad).abs() < 1e-6);
+        let false_matches = (0..des.len()).filter(|&k| k >= 10 && k.is_multiple_of(3));
+        assert!(false_matches.clone().all(|k| !trusted[k]));
+        assert_eq!(
+            trusted.iter().filter(|t| **t).count(),
+            des.len() - false_matches.count()
+        );
+        // The robust extremes are the model's, seen from the pose, with 2 % left beyond.
+        let (left, right) = law.feature_extremes(&lm, &truth).unwrap();
+        let mut us: Vec<f64> = lm
+            .points
+            .iter()
+            .map(|p| law.project(&truth, *p).unwrap()[0])
+            .collect();
+        us.sort_by(f64::total_cmp);
+        let beyond = (0.02 * us.len() as f64).floor() as usize;
+        assert_eq!(left.u, us[beyond]);
+        assert_eq!(right.u, us[us.len() - 1 - beyond]);
     }
 
     #[test]

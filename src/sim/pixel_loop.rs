@@ -239,7 +239,9 @@ pub fn run_pixel_loop(
         } else if report.finished {
             Some(StopReason::Finished)
         } else if held_in_a_row > config.max_held_steps {
-            Some(StopReason::LostAllFeatures)
+            Some(StopReason::TooFewCorrespondences {
+                seconds: held_in_a_row as f64 * dt,
+            })
         } else {
             None
         };

@@ -145,24 +145,22 @@ pub fn nonholonomic_scene(seed: u64) -> Result<PixelScene> {
     Ok(scene)
 }
 
-/// `auto-epipolar` in pixels: a cluster of small textured boxes 0.9–4 m ahead of the goal (the
-/// object of paper 001's experiment), on a plain background, so that the matched features are
-/// the object's, as the paper's twelve points were.
+/// `auto-epipolar` in pixels: a cluster of small textured boxes 1.2–3 m ahead of the goal (the
+/// object of paper 001's experiment, about 2 m away), on a plain background, so that the
+/// matched features are the object's, as the paper's twelve points were. The cluster spans
+/// about ±7° about the goal's optical axis: from the ±30° trial starts (1.5 m back) the
+/// object's far side is then still 3–4° inside a 67° wide image.
 pub fn auto_epipolar_scene(seed: u64) -> Result<PixelScene> {
     let mut scene = PixelScene::new(RenderScene::new(128));
     let mut rng = SimRng::new(seed ^ 0xA070_B0C5);
     for i in 0..7u32 {
-        let z = rng.range(1.0, 3.8);
+        let z = rng.range(1.2, 3.0);
         let half = [
-            rng.range(0.06, 0.12) * z,
+            rng.range(0.04, 0.08) * z,
             rng.range(0.06, 0.12) * z,
             rng.range(0.05, 0.15),
         ];
-        let centre = [
-            rng.range(-0.33, 0.33) * z * 0.9,
-            rng.range(-0.25, 0.25) * z * 0.9,
-            z,
-        ];
+        let centre = [rng.range(-0.12, 0.12) * z, rng.range(-0.12, 0.12) * z, z];
         let yaw = rng.range(-0.7, 0.7);
         push_box(
             &mut scene,
@@ -189,7 +187,7 @@ pub fn check_start_in_view(
     if !finite {
         return Err(Error::InvalidInput("start pose must be finite".into()));
     }
-    let margin = 0.05 * camera.width as f64;
+    let margin = 0.02 * camera.width as f64;
     let sees = |pose: &PlanarPose, p: [f64; 3]| {
         let c = pose.camera_from_world(p);
         c[2] >= 0.3
@@ -232,19 +230,73 @@ pub fn pixel_tolerances((position_m, heading_deg): (f64, f64)) -> (f64, f64) {
 pub const NONHOLONOMIC_MIN_IN_VIEW: f64 = 0.5;
 pub const AUTO_EPIPOLAR_MIN_IN_VIEW: f64 = 1.0;
 
-/// A seeded start for `nonholonomic-epipole` in pixel mode: drawn as in points mode (2–6 m
-/// behind the goal, bearing ±60°, heading ±45°) and redrawn until it can be served.
+/// How far behind the goal (m) the law's path may take the robot in pixel mode: beyond it the
+/// hall's boxes are 2.5 times as far as from the goal, past what the front end's pyramid
+/// matches reliably at 320×240 (measured: paths reaching z = −12.3 m converge, −13.4 m and
+/// beyond lose the epipoles in step 2).
+pub const NONHOLONOMIC_MAX_BACKUP_M: f64 = 12.5;
+
+/// The path paper 000's law takes from `start` with exact measurements (points mode on the
+/// hall's region, unbounded field of view): its farthest distance behind the goal. The law's
+/// second step backs the robot up (its desired-epipole output f·x/z shrinks fastest by
+/// growing |z|), by 2–5 times the start's distance; a pixel-mode start is served only if
+/// that path keeps the scene matchable.
+pub fn nonholonomic_predicted_backup_m(start: &PlanarPose, seed: u64) -> Result<f64> {
+    use super::projection::SensorModel;
+    use super::runner::{run_closed_loop, LoopConfig};
+    let (camera, _, _) = super::scenario::nonholonomic_epipole_setup(seed)?;
+    let scene = Scene::random_box(seed ^ 0x9A7E, 60, (-12.0, 12.0), (-3.0, 1.5), (12.0, 30.0))?;
+    let mut sensor = SensorModel::new(camera, 0.0, 0.0)?;
+    sensor.bounded_field_of_view = false;
+    let gains = nonholonomic_pixel_gains();
+    let mut law = NonholonomicEpipole::new(gains, camera, seed)?;
+    let config = LoopConfig {
+        base: Base::Unicycle,
+        control_rate_hz: 10.0,
+        max_time_s: gains.time_current_s + 90.0,
+        seed,
+    };
+    let result = run_closed_loop(&config, &sensor, &scene, *start, &mut law)?;
+    Ok(result
+        .recording
+        .state_series("z_m")
+        .iter()
+        .map(|p| -p.1)
+        .fold(0.0, f64::max))
+}
+
+/// Refuses a start whose predicted path backs up past [`NONHOLONOMIC_MAX_BACKUP_M`].
+pub fn check_nonholonomic_path(start: &PlanarPose, seed: u64) -> Result<()> {
+    let backup = nonholonomic_predicted_backup_m(start, seed)?;
+    if backup > NONHOLONOMIC_MAX_BACKUP_M {
+        return Err(Error::InvalidInput(format!(
+            "start (x {:.2} m, z {:.2} m, heading {:.1}°) cannot be served in pixel mode: the \
+             law's path from it backs up to {backup:.1} m behind the goal, where the scene is too \
+             far to match (pixel mode serves paths within {NONHOLONOMIC_MAX_BACKUP_M} m)",
+            start.x_m,
+            start.z_m,
+            start.heading_rad.to_degrees()
+        )));
+    }
+    Ok(())
+}
+
+/// A seeded start for `nonholonomic-epipole` in pixel mode: 1.5–5 m behind the goal, bearing
+/// ±60°, heading ±45° (points mode draws 2–6 m), redrawn until the camera sees the scene and
+/// the law's predicted path stays servable.
 pub fn nonholonomic_seeded_start(seed: u64, width: u32, height: u32) -> Result<PlanarPose> {
     let (camera, _, _) = super::scenario::nonholonomic_epipole_setup(seed)?;
     let camera = scaled_camera(&camera, width, height)?;
     let scene = nonholonomic_scene(seed)?;
     let mut rng = SimRng::new(seed ^ 0x57A2_7000);
-    for _ in 0..10_000 {
-        let d = rng.range(2.0, 6.0);
+    for _ in 0..200 {
+        let d = rng.range(1.5, 5.0);
         let bearing = rng.range(-60.0, 60.0).to_radians();
         let heading = rng.range(-45.0, 45.0).to_radians();
         let pose = PlanarPose::new(d * bearing.sin(), -d * bearing.cos(), heading);
-        if check_start_in_view(&pose, &scene.landmarks, &camera, NONHOLONOMIC_MIN_IN_VIEW).is_ok() {
+        if check_start_in_view(&pose, &scene.landmarks, &camera, NONHOLONOMIC_MIN_IN_VIEW).is_ok()
+            && check_nonholonomic_path(&pose, seed).is_ok()
+        {
             return Ok(pose);
         }
     }
@@ -396,6 +448,7 @@ fn run_nonholonomic(options: &ScenarioOptions, pixel: &PixelOptions) -> Result<S
     let start = options.start.unwrap_or(default_start);
     super::scenario::check_start_behind_goal(&start, &scene.landmarks, 8.0, 90.0)?;
     check_start_in_view(&start, &scene.landmarks, &camera, NONHOLONOMIC_MIN_IN_VIEW)?;
+    check_nonholonomic_path(&start, options.seed)?;
     let law = NonholonomicEpipole::new(
         gains,
         law_camera(&camera, options.focal_scale)?,

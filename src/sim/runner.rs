@@ -39,6 +39,11 @@ pub enum StopReason {
     Halted(String),
     /// No correspondence left: the robot was stopped with a zero command.
     LostAllFeatures,
+    /// Pixel mode: the frames gave too few usable correspondences with the goal frame for
+    /// this long; the robot held a zero command and was stopped.
+    TooFewCorrespondences {
+        seconds: f64,
+    },
     TimeLimit,
 }
 
@@ -53,6 +58,11 @@ impl std::fmt::Display for StopReason {
                     "every feature left the image: robot stopped (zero command)"
                 )
             }
+            StopReason::TooFewCorrespondences { seconds } => write!(
+                f,
+                "too few correspondences with the goal frame for {seconds:.1} s: robot stopped \
+                 (zero command)"
+            ),
             StopReason::TimeLimit => write!(f, "time limit reached"),
         }
     }
