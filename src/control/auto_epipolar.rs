@@ -193,6 +193,8 @@ pub struct AutoEpipolar {
 
 /// Phase 4 stops after this many steps even if the fit has not settled (safety bound).
 const REFINE_MAX_STEPS: u32 = 150;
+/// How far (px) a goal pixel may move between frames and still name the same goal feature.
+const PARALLAX_KEY_TOLERANCE_PX: f64 = 0.5;
 
 impl AutoEpipolar {
     pub fn new(gains: AutoEpipolarGains) -> Result<Self> {
@@ -447,7 +449,16 @@ impl Controller for AutoEpipolar {
                     .iter()
                     .zip(&obs.desired)
                     .filter_map(|(cur, des)| {
-                        let rho = self.parallax.iter().find(|(k, _)| k == des)?.1;
+                        // The goal feature's parallax, looked up by its goal pixel. A front end
+                        // that refines match positions moves a goal pixel by a fraction of a
+                        // pixel from frame to frame, so the nearest within half a pixel counts.
+                        let rho = self
+                            .parallax
+                            .iter()
+                            .map(|(k, rho)| ((k[0] - des[0]).hypot(k[1] - des[1]), *rho))
+                            .filter(|(d, _)| *d <= PARALLAX_KEY_TOLERANCE_PX)
+                            .min_by(|a, b| a.0.total_cmp(&b.0))?
+                            .1;
                         Some((rho, *cur, *des))
                     })
                     .collect();
