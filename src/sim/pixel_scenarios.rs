@@ -9,6 +9,7 @@ use super::pixel_loop::{run_pixel_loop, ActuationNoise, PixelLoopConfig, PixelLo
 use super::pose::PlanarPose;
 use super::rng::SimRng;
 use super::runner::{Base, LoopResult};
+pub(crate) use super::scenario::law_camera;
 use super::scenario::{finish, PixelFigures, ScenarioOptions, ScenarioRun};
 use super::scene::Scene;
 use crate::control::auto_epipolar::{AutoEpipolar, AutoEpipolarGains};
@@ -380,22 +381,6 @@ pub fn run(name: &str, options: &ScenarioOptions, pixel: &PixelOptions) -> Resul
     let seconds = started.elapsed().as_secs_f64();
     run.summary.wall_time_s = seconds;
     Ok(run)
-}
-
-pub(crate) fn law_camera(camera: &PinholeCamera, focal_scale: f64) -> Result<PinholeCamera> {
-    if !(focal_scale.is_finite() && focal_scale > 0.0) {
-        return Err(Error::InvalidInput(format!(
-            "focal scale must be > 0, got {focal_scale}"
-        )));
-    }
-    PinholeCamera::new(
-        camera.fx * focal_scale,
-        camera.fy * focal_scale,
-        camera.cx,
-        camera.cy,
-        camera.width,
-        camera.height,
-    )
 }
 
 pub(crate) fn figures(

@@ -167,7 +167,8 @@ pub fn run(name: &str, options: &ScenarioOptions) -> Result<ScenarioRun> {
     Ok(run)
 }
 
-fn law_camera(camera: &PinholeCamera, focal_scale: f64) -> Result<PinholeCamera> {
+/// The camera the law is told: the true one with its focal length scaled (1 = calibrated).
+pub(crate) fn law_camera(camera: &PinholeCamera, focal_scale: f64) -> Result<PinholeCamera> {
     if !(focal_scale.is_finite() && focal_scale > 0.0) {
         return Err(Error::InvalidInput(format!(
             "focal scale must be > 0, got {focal_scale}"
