@@ -11,12 +11,10 @@ use std::time::Instant;
 
 use image::GrayImage;
 
-use super::holonomic;
 use super::pose::PlanarPose;
 use super::recorder::{Recording, StepRecord};
 use super::rng::SimRng;
 use super::runner::{Base, StopReason, COMMAND_NAMES, STATE_NAMES};
-use super::unicycle;
 use crate::control::Command;
 use crate::geometry::PinholeCamera;
 use crate::pipeline::{ServoPipeline, StepReport};
@@ -271,18 +269,7 @@ pub fn run_pixel_loop(
             break;
         }
         let executed = execute(command, &config.actuation, &mut rng);
-        pose = match config.base {
-            Base::Unicycle => {
-                unicycle::integrate(pose, executed.forward_mps, executed.yaw_rate_rps, dt)
-            }
-            Base::Holonomic => holonomic::integrate(
-                pose,
-                executed.lateral_mps,
-                executed.forward_mps,
-                executed.yaw_rate_rps,
-                dt,
-            ),
-        };
+        pose = config.base.integrate(pose, executed, dt);
         if config.actuation.relative_sigma > 0.0 {
             pose.heading_rad +=
                 config.actuation.relative_sigma * DRIFT_RAD_PER_UNIT * rng.gaussian();

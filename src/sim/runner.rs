@@ -20,6 +20,25 @@ pub enum Base {
     Holonomic,
 }
 
+impl Base {
+    /// The pose after `dt_s` of `command` (exact integration; a unicycle ignores the lateral
+    /// part).
+    pub fn integrate(self, pose: PlanarPose, command: Command, dt_s: f64) -> PlanarPose {
+        match self {
+            Base::Unicycle => {
+                unicycle::integrate(pose, command.forward_mps, command.yaw_rate_rps, dt_s)
+            }
+            Base::Holonomic => holonomic::integrate(
+                pose,
+                command.lateral_mps,
+                command.forward_mps,
+                command.yaw_rate_rps,
+                dt_s,
+            ),
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LoopConfig {
     pub base: Base,
@@ -209,18 +228,7 @@ pub fn run_closed_loop(
         if k == max_steps {
             break;
         }
-        pose = match config.base {
-            Base::Unicycle => {
-                unicycle::integrate(pose, command.forward_mps, command.yaw_rate_rps, dt)
-            }
-            Base::Holonomic => holonomic::integrate(
-                pose,
-                command.lateral_mps,
-                command.forward_mps,
-                command.yaw_rate_rps,
-                dt,
-            ),
-        };
+        pose = config.base.integrate(pose, command, dt);
     }
     Ok(LoopResult {
         recording,
