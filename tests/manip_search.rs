@@ -6,13 +6,15 @@ use episervo::Error;
 
 const RUNS: u64 = 20;
 
-/// Runs 20 seeds; checks the primary-task bound in every run and returns how many found the
-/// depth within one bin.
+/// Runs 20 seeds; checks that every run starts with the object out of the mobile camera's view
+/// (the case paper 003 is for) and respects the primary-task bound, and returns how many found
+/// the depth within one bin.
 fn campaign(object_speed_m_s: f64, label: &str) -> usize {
     let mut within = 0;
     let mut worst_error: f64 = 0.0;
     let mut worst_primary: f64 = 0.0;
     let mut views = Vec::new();
+    let mut min_angle = f64::INFINITY;
     for seed in 1..=RUNS {
         let scenario = SearchScenario {
             seed,
@@ -21,6 +23,11 @@ fn campaign(object_speed_m_s: f64, label: &str) -> usize {
         };
         let run = run_search(&scenario).unwrap();
         let s = &run.summary;
+        assert!(
+            !s.object_in_view_at_start,
+            "{label} seed {seed}: the object is in view at the start"
+        );
+        min_angle = min_angle.min(s.start_object_angle_deg);
         assert!(s.converged, "{label} seed {seed}: no decision");
         assert!(
             s.primary_error_max_during_secondary < s.primary_threshold,
@@ -45,7 +52,8 @@ fn campaign(object_speed_m_s: f64, label: &str) -> usize {
     }
     println!(
         "{label}: depth within one bin (3 cm) in {within}/{RUNS}, worst depth error {:.3} m, \
-         worst primary error during scan {:.2e} (threshold 1e-2), views {}..{}",
+         worst primary error during scan {:.2e} (threshold 1e-2), views {}..{}; object out of \
+         view at every start, at least {min_angle:.0}° off the optical axis",
         worst_error,
         worst_primary,
         views.iter().min().unwrap(),

@@ -16,6 +16,11 @@
 //! v = −λ₁ L₁⁺ e₁ − λ₂ P L₂⁺ e₂
 //! ```
 //!
+//! An end point behind the camera, or more than 75° off its axis, has no usable `e₂`: the
+//! camera first pans toward it about its y axis (through `P`, so the line stays centred), then
+//! the point task takes over. This is needed when the search starts with the object (and
+//! possibly the segment) out of view, the case the paper is for.
+//!
 //! While scanning, each view's matched features are projected onto the segment (closest point
 //! between the pixel's ray and the segment) and chained into a [`DepthPosterior`]; the search
 //! stops on its mass / entropy threshold once the whole segment has been seen.
@@ -250,6 +255,10 @@ pub fn depth_on_segment(
     s.is_finite().then_some(s)
 }
 
+/// An end point more than acos(PAN_COS) = 75° off the optical axis (or behind) is first
+/// brought toward the axis by a pan (see [`EpipolarSearch::step`]).
+const PAN_COS: f64 = 0.26;
+
 /// The search law with its depth posterior.
 #[derive(Clone, Debug)]
 pub struct EpipolarSearch {
@@ -398,17 +407,30 @@ impl EpipolarSearch {
                     segment.far
                 };
                 let p = obs.mobile_from_world * target;
-                if p.z <= 1e-6 {
-                    return Err(Error::Degenerate(format!(
-                        "segment end point {endpoint} is behind the mobile camera"
-                    )));
+                let projector = Matrix6::identity() - l1_pinv * l1;
+                if p.z <= PAN_COS * p.coords.norm() {
+                    // The end point is behind the camera or far to its side, where e₂ = (x/z,
+                    // y/z) is undefined or meaningless: pan toward it about the camera's y
+                    // axis (the epipolar plane's normal once the line is centred and
+                    // horizontal, so the pan keeps the line), through the projector, at the
+                    // angular cap; the point task takes over once it is in front.
+                    out.secondary_error = None;
+                    let toward = if p.x < 0.0 { -1.0 } else { 1.0 };
+                    let pan = Vector6::new(0.0, 0.0, 0.0, 0.0, toward, 0.0)
+                        * self.gains.max_angular_rad_s;
+                    out.screw += projector * pan;
+                    out.screw = saturate(
+                        out.screw,
+                        self.gains.max_linear_m_s,
+                        self.gains.max_angular_rad_s,
+                    );
+                    return Ok(out);
                 }
                 let (x, y) = (p.x / p.z, p.y / p.z);
                 let e2 = Vector2::new(x, y);
                 out.secondary_error = Some([x, y]);
                 let l2 = point_interaction(x, y, p.z);
                 if let Some(l2_pinv) = pseudo_inverse_2x6(&l2) {
-                    let projector = Matrix6::identity() - l1_pinv * l1;
                     out.screw -= projector * l2_pinv * e2 * self.gains.secondary_gain_per_s;
                 }
                 if e2.norm() < self.gains.endpoint_threshold {
@@ -618,5 +640,57 @@ mod tests {
         let n = centring.len();
         let rate = (centring[n / 2] / centring[n - 2]).ln() / ((n - 2 - n / 2) as f64 * dt);
         assert!(rate > 0.8 * gains.primary_gain_per_s, "rate {rate}");
+    }
+
+    /// An end point behind the camera is no error: the camera pans toward it about its y axis
+    /// at the angular cap, through the projector (the line's error does not change to first
+    /// order), until the point task can take over.
+    #[test]
+    fn end_point_behind_the_camera_is_reached_by_a_pan() {
+        let s = setup();
+        let pick = [300.0, 260.0];
+        let seg = s.segment(pick).unwrap();
+        // On the segment's far side, looking along the ray away from the fixed camera: the
+        // near end point is behind.
+        let eye = seg.point_at(1.2) + Vector3::new(0.4, 0.0, 0.1);
+        let pose = PosedCamera::looking_at(
+            s.mobile,
+            eye,
+            seg.point_at(1.5) + seg.direction,
+            Vector3::z(),
+        )
+        .unwrap()
+        .camera_from_world;
+        assert!((pose * seg.near).z < 0.0);
+        let mut law = EpipolarSearch::new(
+            s,
+            SearchGains::default(),
+            DepthLikelihood::default(),
+            DepthStop::default(),
+            pick,
+        )
+        .unwrap();
+        law.phase = SearchPhase::Scanning {
+            endpoint: 0,
+            sweep: 0,
+        };
+        let out = law
+            .step(&SearchObservation {
+                mobile_from_world: pose,
+                picked_px: pick,
+                matches_px: &[],
+                dt_s: 0.02,
+            })
+            .unwrap();
+        assert!(out.secondary_error.is_none());
+        assert!(matches!(
+            out.phase,
+            SearchPhase::Scanning { endpoint: 0, .. }
+        ));
+        let near = pose * seg.near;
+        // The pan turns toward the point (ż = ω_y·x > 0) and respects the cap.
+        assert!(out.screw[4] * near.x > 0.0, "{:?}", out.screw);
+        let w = Vector3::new(out.screw[3], out.screw[4], out.screw[5]).norm();
+        assert!(w <= SearchGains::default().max_angular_rad_s * (1.0 + 1e-9));
     }
 }

@@ -3,7 +3,7 @@
 //! The law sees only noisy detections: the end effector and the table corners projected into
 //! the two true cameras with pixel noise; it reasons with an approximate model of the rig and
 //! with a fundamental matrix estimated once from scene points. The true position is used to
-//! score the run only.
+//! score the run only. Pixel mode (`BinocularScenario::pixels`) is in `binocular_pixels`.
 
 use nalgebra::{Point3, Vector3, Vector4};
 
@@ -24,7 +24,7 @@ pub struct CameraEvent {
 }
 
 impl CameraEvent {
-    fn active(&self, t: f64, camera: usize) -> bool {
+    pub(crate) fn active(&self, t: f64, camera: usize) -> bool {
         camera == self.camera && t >= self.from_s && t < self.to_s
     }
 }
@@ -102,6 +102,10 @@ pub struct BinocularSummary {
     pub start_m: [f64; 3],
     pub target_m: [f64; 3],
     pub final_position_error_m: f64,
+    /// The final error this run is judged by: 0.1 mm from points, twice that from pixels.
+    pub tolerance_m: f64,
+    /// Whether the final position error is within `tolerance_m`.
+    pub converged: bool,
     /// Rate of the exponential fitted to the position error over the unsaturated phase.
     pub convergence_rate_per_s: f64,
     /// R² of that fit (1 = a perfect exponential).
@@ -111,10 +115,17 @@ pub struct BinocularSummary {
     pub steps: usize,
     pub stopped_steps: usize,
     pub refused_steps: usize,
-    /// Inliers of the fundamental matrix estimated from scene points.
+    /// Inliers of the fundamental matrix estimated from scene points (pixel mode: from the
+    /// front end's matches between the two cameras' views).
     pub fundamental_points: usize,
     pub model_error: ModelError,
+    /// σ of the simulated detections (points mode; 0 in pixel mode, which has none).
     pub noise_px: f64,
+    /// "points" (projected points with noise) or "pixels" (rendered images only).
+    pub sensing: &'static str,
+    /// Pixel mode's figures (backend, image size, detections), absent in points mode.
+    #[serde(flatten)]
+    pub pixels: Option<super::binocular_pixels::BinocularPixelFigures>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -175,12 +186,13 @@ pub fn estimate_pair_fundamental(
     super::pair_fundamental::estimate(&first, &second, seed)
 }
 
+/// The final position error a points-mode run must reach (pixel mode: twice this).
+pub const POINTS_TOLERANCE_M: f64 = 1e-4;
+
 /// Runs the loop.
 pub fn run_binocular(s: &BinocularScenario) -> Result<BinocularRun> {
-    if s.pixels.is_some() {
-        return Err(Error::InvalidInput(
-            "binocular-eye-to-hand has no pixel mode yet".into(),
-        ));
+    if let Some(pixel) = &s.pixels {
+        return super::binocular_pixels::run(s, pixel);
     }
     if !(s.dt_s > 0.0 && s.duration_s > 0.0 && s.noise_px >= 0.0) {
         return Err(Error::InvalidConfig(format!(
@@ -243,31 +255,54 @@ pub fn run_binocular(s: &BinocularScenario) -> Result<BinocularRun> {
         robot.step(&u, s.dt_s);
     }
     let final_error = (robot.position - target_world).norm();
-    let (rate, r2) = fit_convergence(&steps, final_error);
-    let summary = BinocularSummary {
+    let summary = summarise(
+        s,
+        &steps,
+        start,
+        target_world,
+        final_error,
+        fundamental_points,
+    );
+    Ok(BinocularRun { steps, summary })
+}
+
+/// The summary of a run (points mode; pixel mode adds its figures).
+pub(crate) fn summarise(
+    s: &BinocularScenario,
+    steps: &[BinocularStep],
+    start: Point3<f64>,
+    target_world: Point3<f64>,
+    final_error: f64,
+    fundamental_points: usize,
+) -> BinocularSummary {
+    let (rate, r2) = fit_convergence(steps, final_error);
+    let tolerance_m = if s.pixels.is_some() {
+        2.0 * POINTS_TOLERANCE_M
+    } else {
+        POINTS_TOLERANCE_M
+    };
+    let count = |status| steps.iter().filter(|s| s.status == status).count();
+    BinocularSummary {
         scenario: "binocular-eye-to-hand",
         seed: s.seed,
         start_m: [start.x, start.y, start.z],
         target_m: [target_world.x, target_world.y, target_world.z],
         final_position_error_m: final_error,
+        tolerance_m,
+        converged: final_error <= tolerance_m,
         convergence_rate_per_s: rate,
         convergence_fit_r2: r2,
         max_speed_m_s: steps.iter().map(|s| s.speed_m_s).fold(0.0, f64::max),
         speed_limit_m_s: s.gains.max_speed_m_s,
         steps: steps.len(),
-        stopped_steps: steps
-            .iter()
-            .filter(|s| s.status == BinocularStatus::EndEffectorLost)
-            .count(),
-        refused_steps: steps
-            .iter()
-            .filter(|s| s.status == BinocularStatus::InconsistentDetections)
-            .count(),
+        stopped_steps: count(BinocularStatus::EndEffectorLost),
+        refused_steps: count(BinocularStatus::InconsistentDetections),
         fundamental_points,
         model_error: s.model_error,
         noise_px: s.noise_px,
-    };
-    Ok(BinocularRun { steps, summary })
+        sensing: "points",
+        pixels: None,
+    }
 }
 
 /// Exponential rate fitted (least squares on ln error) to the unsaturated, moving steps whose

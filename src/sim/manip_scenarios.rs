@@ -234,7 +234,11 @@ impl ManipRun {
                 let s = &run.summary;
                 vec![
                     format!("scenario:          {}", s.scenario),
-                    format!("final 3-D error:   {:.3e} m", s.final_position_error_m),
+                    format!("converged:         {}", s.converged),
+                    format!(
+                        "final 3-D error:   {:.3e} m (tolerance {:.1e} m)",
+                        s.final_position_error_m, s.tolerance_m
+                    ),
                     format!(
                         "convergence rate:  {:.3} /s (R² {:.4})",
                         s.convergence_rate_per_s, s.convergence_fit_r2

@@ -21,6 +21,7 @@ pub mod scenario;
 pub mod scene;
 pub mod unicycle;
 // Manipulator scenarios (issue 5).
+pub mod binocular_pixels;
 pub mod binocular_run;
 pub mod cartesian;
 pub mod clutter;
@@ -28,5 +29,6 @@ pub mod free_camera;
 pub mod manip_scenarios;
 pub mod pair_fundamental;
 pub mod posterior_plot;
+pub mod search_pixels;
 pub mod search_run;
 pub mod stereo_rig;

@@ -1,17 +1,24 @@
 //! Closed loop of the epipolar-line search (paper 003): fixed wide camera, eye-in-hand camera
-//! on a 6-DOF arm, an object among clutter, simulated descriptor matching.
+//! on a 6-DOF arm, an object among clutter, simulated descriptor matching (points mode) or
+//! descriptor matching in rendered images (pixel mode, [`super::search_pixels`]).
 //!
 //! The law sees the tracked pick in the fixed image (projection + noise), the mobile camera's
 //! pose from odometry, and the matched pixels of each mobile view. The object's true position
 //! scores the depth estimate only.
+//!
+//! The search starts with the object outside the mobile camera's field of view, the case the
+//! paper exists for: the camera is placed near the object, off the fixed camera's ray, and
+//! looks away from it (see [`mobile_start`]). Both sensing modes draw the same world and the same start
+//! from a seed.
 
-use nalgebra::{Isometry3, Point3, Vector2, Vector3};
+use nalgebra::{Isometry3, Point3, Vector2, Vector3, Vector6};
 
 use super::clutter::{match_view, ClutterConfig, ClutterScene, MatcherConfig};
 use super::free_camera::{fixed_wide_camera, FreeCamera};
+use super::search_pixels::{SearchPixelConfig, SearchPixelFigures};
 use crate::control::bayes_depth::{DepthLikelihood, DepthStop};
 use crate::control::epipolar_search::{
-    EpipolarSearch, SearchGains, SearchObservation, SearchPhase, SearchSetup,
+    EpipolarSearch, SearchGains, SearchObservation, SearchOutput, SearchPhase, SearchSetup,
 };
 use crate::control::posed_camera::PosedCamera;
 use crate::geometry::rng::CounterRng;
@@ -33,7 +40,8 @@ pub struct SearchScenario {
     pub object_speed_m_s: f64,
     /// σ of the tracker that follows the pick in the fixed image.
     pub pick_noise_px: f64,
-    /// Radius of the pattern patch around the pick.
+    /// Radius of the pattern patch around the pick (points mode; pixel mode scales it with the
+    /// fixed image's width from this 640-pixel value).
     pub patch_radius_px: f64,
     pub clutter: ClutterConfig,
     pub matcher: MatcherConfig,
@@ -46,6 +54,8 @@ pub struct SearchScenario {
     pub start_at_fixed_camera: bool,
     /// Pixel mode: the object is searched for in rendered images of the mobile camera.
     pub pixels: Option<super::pixel_scenarios::PixelOptions>,
+    /// Scene, cameras and matching of pixel mode.
+    pub pixel_config: SearchPixelConfig,
 }
 
 impl Default for SearchScenario {
@@ -72,6 +82,7 @@ impl Default for SearchScenario {
             picked_px: None,
             start_at_fixed_camera: false,
             pixels: None,
+            pixel_config: SearchPixelConfig::default(),
         }
     }
 }
@@ -97,15 +108,32 @@ pub struct SearchStep {
 pub struct SearchSummary {
     pub scenario: &'static str,
     pub seed: u64,
+    /// "points" (simulated matcher) or "pixels" (rendered images).
+    pub sensing: &'static str,
+    /// The front end's backend in pixel mode ("cpu" or "gpu"); "none" in points mode.
+    pub backend: String,
+    /// The mobile camera's image size.
+    pub image_size: [u32; 2],
+    /// Mean matches handed to the law per view it chained.
+    pub mean_matches: f64,
     pub depth_estimate_m: f64,
+    /// Depth along the final segment of what the search looks for: the object's centre in
+    /// points mode, the centre of the box face the fixed camera sees in pixel mode.
     pub true_depth_m: f64,
     pub depth_error_m: f64,
     pub bin_width_m: f64,
     pub within_one_bin: bool,
     pub converged: bool,
+    /// Whether any part of the object (its bounding sphere) was in the mobile camera's view
+    /// at the start.
+    pub object_in_view_at_start: bool,
+    /// Angle between the mobile camera's optical axis and the direction to the object at the
+    /// start (degrees).
+    pub start_object_angle_deg: f64,
     pub primary_error_max_during_secondary: f64,
     pub primary_threshold: f64,
-    /// Rate of the exponential fitted to ‖e₁‖ while centring.
+    /// Rate of the exponential fitted to ‖e₁‖ while centring, over the steps whose screw is
+    /// not saturated (the exponential regime).
     pub primary_rate_per_s: f64,
     pub primary_fit_r2: f64,
     pub views_used: usize,
@@ -118,6 +146,9 @@ pub struct SearchSummary {
     /// The final search segment's end points (world frame).
     pub segment_near_point_m: [f64; 3],
     pub segment_far_point_m: [f64; 3],
+    /// Pixel mode's figures (image sizes, matches, timings, noise).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub pixels: Option<SearchPixelFigures>,
 }
 
 #[derive(Clone, Debug, PartialEq)]
@@ -138,11 +169,51 @@ fn phase_name(p: SearchPhase) -> &'static str {
     }
 }
 
-/// Mobile camera start: beside the segment's middle, 0.8–1.0 m off to a seeded side, a little
-/// above, looking at the middle with a seeded offset.
+/// Angle at the object between the fixed camera and the mobile camera's start (degrees).
+const START_ANGLE_DEG: [f64; 2] = [25.0, 35.0];
+
+/// How much the start's look direction turns away from the object (degrees).
+const LOOK_AWAY_DEG: [f64; 2] = [45.0, 60.0];
+
+/// Whether the sphere of `radius` about `centre` may reach into the camera's field of view:
+/// false when it lies wholly outside one of the view pyramid's side planes or behind the
+/// camera (conservative near the pyramid's edges, so `false` means out of view).
+pub(crate) fn object_in_view(camera: &PosedCamera, centre: &Point3<f64>, radius: f64) -> bool {
+    let c = camera.camera_from_world * centre;
+    let k = &camera.intrinsics;
+    // Normalised image bounds (pixel centres at integers, so the sensor spans −0.5..w−0.5).
+    let left = (-0.5 - k.cx) / k.fx;
+    let right = (k.width as f64 - 0.5 - k.cx) / k.fx;
+    let top = (-0.5 - k.cy) / k.fy;
+    let bottom = (k.height as f64 - 0.5 - k.cy) / k.fy;
+    // Signed distances to the planes through the centre, positive inside.
+    let inside = [
+        (c.x - left * c.z) / (1.0 + left * left).sqrt(),
+        (right * c.z - c.x) / (1.0 + right * right).sqrt(),
+        (c.y - top * c.z) / (1.0 + top * top).sqrt(),
+        (bottom * c.z - c.y) / (1.0 + bottom * bottom).sqrt(),
+        c.z,
+    ];
+    inside.iter().all(|d| *d > -radius)
+}
+
+/// Angle between the optical axis and the direction to `p` (degrees).
+pub(crate) fn angle_to_deg(camera: &PosedCamera, p: &Point3<f64>) -> f64 {
+    let c = camera.camera_from_world * p;
+    (c.z / c.coords.norm()).clamp(-1.0, 1.0).acos().to_degrees()
+}
+
+/// Mobile camera start: 0.8–1.0 m from the object, seen from it 25–35° off the direction of
+/// the fixed camera, toward a seeded side and a little above (so that the mobile camera can
+/// match the object's face that the fixed camera sees, and triangulate it); the look
+/// direction turned 45–60° away from the object about a seeded axis, redrawn until the
+/// object's bounding sphere (`radius`) is out of view. The object is then found by the
+/// search, not seen from the start. (Where the arm starts is the simulator's choice; the law
+/// knows nothing of the object but the pick.)
 fn mobile_start(
-    mid: Point3<f64>,
+    object: Point3<f64>,
     dir: Vector3<f64>,
+    radius: f64,
     intrinsics: PinholeCamera,
     rng: &mut CounterRng,
 ) -> Result<Isometry3<f64>> {
@@ -151,42 +222,67 @@ fn mobile_start(
         .try_normalize(1e-9)
         .ok_or_else(|| Error::Degenerate("search ray is vertical".into()))?;
     let sign = if rng.unit_f64() < 0.5 { -1.0 } else { 1.0 };
-    let eye = mid
-        + side * sign * (0.8 + 0.2 * rng.unit_f64())
-        + Vector3::z() * (0.2 + 0.2 * rng.unit_f64())
-        + dir * (0.2 * rng.unit_f64() - 0.1);
-    let look = mid
-        + Vector3::new(
-            0.2 * rng.unit_f64() - 0.1,
-            0.2 * rng.unit_f64() - 0.1,
-            0.2 * rng.unit_f64() - 0.1,
-        );
-    let cam = PosedCamera::looking_at(intrinsics, eye, look, Vector3::z())
-        .ok_or_else(|| Error::Degenerate("mobile camera looks straight down".into()))?;
-    Ok(cam.camera_from_world.inverse())
+    let off = (START_ANGLE_DEG[0] + (START_ANGLE_DEG[1] - START_ANGLE_DEG[0]) * rng.unit_f64())
+        .to_radians();
+    let distance = 0.8 + 0.2 * rng.unit_f64();
+    let eye = object
+        + (-dir * off.cos() + side * sign * off.sin()) * distance
+        + Vector3::z() * (0.1 * rng.unit_f64());
+    let to_object = (object - eye)
+        .try_normalize(1e-9)
+        .ok_or_else(|| Error::Degenerate("mobile camera starts at the object".into()))?;
+    // Two unit vectors perpendicular to the direction of the object.
+    let u = to_object
+        .cross(&Vector3::z())
+        .try_normalize(1e-9)
+        .unwrap_or_else(Vector3::x);
+    let v = to_object.cross(&u);
+    for _ in 0..200 {
+        let phi = std::f64::consts::TAU * rng.unit_f64();
+        let away = (LOOK_AWAY_DEG[0] + (LOOK_AWAY_DEG[1] - LOOK_AWAY_DEG[0]) * rng.unit_f64())
+            .to_radians();
+        let axis = u * phi.cos() + v * phi.sin();
+        let look = nalgebra::Rotation3::new(axis * away) * to_object;
+        let Some(cam) = PosedCamera::looking_at(intrinsics, eye, eye + look, Vector3::z()) else {
+            continue;
+        };
+        // Not looking steeply up or down (the arm holds the camera roughly level).
+        if look.z.abs() > 0.85 || object_in_view(&cam, &object, radius) {
+            continue;
+        }
+        return Ok(cam.camera_from_world.inverse());
+    }
+    Err(Error::Degenerate(
+        "no mobile camera start with the object out of view".into(),
+    ))
 }
 
-/// Runs one search.
-pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
-    if s.pixels.is_some() {
-        return Err(Error::InvalidInput(
-            "epipolar-line-search has no pixel mode yet".into(),
-        ));
-    }
-    if !(s.dt_s > 0.0 && s.max_duration_s > 0.0) {
-        return Err(Error::InvalidConfig(format!(
-            "dt and duration must be positive: {} s, {} s",
-            s.dt_s, s.max_duration_s
-        )));
-    }
-    let fixed = fixed_wide_camera()?;
-    let mobile_intrinsics = PinholeCamera::from_hfov(60f64.to_radians(), 640, 480)?;
-    let setup = SearchSetup {
-        fixed,
-        mobile: mobile_intrinsics,
-        segment_near_m: s.segment_near_m,
-        segment_length_m: s.segment_length_m,
-    };
+/// The world a seed draws, the same in both sensing modes.
+#[derive(Clone, Debug)]
+pub(crate) struct SearchWorld {
+    /// Where the object starts.
+    pub object0: Point3<f64>,
+    /// Its velocity while the line is centred.
+    pub object_velocity: Vector3<f64>,
+    /// The mobile camera's start.
+    pub world_from_mobile: Isometry3<f64>,
+    /// The generator the pick tracker goes on drawing from.
+    pub rng: CounterRng,
+}
+
+/// Radius of the sphere that bounds the object in both modes (the start keeps it out of view).
+pub(crate) fn object_bound_m(s: &SearchScenario) -> f64 {
+    s.clutter
+        .object_radius_m
+        .max(s.pixel_config.object_half_m * 3f64.sqrt())
+}
+
+/// Draws the object and the start (native camera sizes, so both modes draw the same).
+pub(crate) fn draw_world(
+    s: &SearchScenario,
+    fixed: &PosedCamera,
+    mobile: &PinholeCamera,
+) -> Result<SearchWorld> {
     let mut rng = CounterRng::new(s.seed, 0x7365_6172_6368);
     // Where the object is: on a ray towards a seeded point of the table.
     let table_point = Point3::new(
@@ -200,45 +296,205 @@ pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
         .object_depth_m
         .unwrap_or_else(|| 0.15 + (s.segment_length_m - 0.3) * rng.unit_f64());
     let object0 = fixed_centre + ray * (s.segment_near_m + true_depth0);
-    let mut scene = ClutterScene::new(object0, &s.clutter, s.seed);
     let heading = rng.unit_f64() * std::f64::consts::TAU;
     let object_velocity = Vector3::new(heading.cos(), heading.sin(), 0.0) * s.object_speed_m_s;
-
-    let first_pick = match s.picked_px {
-        Some(p) => p,
-        None => fixed
-            .project(&object0)
-            .ok_or_else(|| Error::Degenerate("object is behind the fixed camera".into()))?,
-    };
-    let mut law = EpipolarSearch::new(setup, s.gains, s.likelihood, s.stop, first_pick)?;
-    let pattern = scene.reference_ids(&fixed, first_pick, s.patch_radius_px);
-    let segment0 = setup.segment(first_pick)?;
-    let mid = segment0.point_at(0.5 * s.segment_length_m);
     let world_from_mobile = if s.start_at_fixed_camera {
         fixed.camera_from_world.inverse()
     } else {
-        mobile_start(mid, segment0.direction, mobile_intrinsics, &mut rng)?
+        mobile_start(object0, ray, object_bound_m(s), *mobile, &mut rng)?
     };
+    Ok(SearchWorld {
+        object0,
+        object_velocity,
+        world_from_mobile,
+        rng,
+    })
+}
+
+/// What a sensing mode gives the loop.
+pub(crate) trait SearchSensing {
+    /// The matched pixels of the mobile camera's view at step `k` (only asked for the views
+    /// the law chains).
+    fn view(&mut self, k: usize, mobile: &PosedCamera, pick: [f64; 2]) -> Result<Vec<[f64; 2]>>;
+    fn object_centre(&self) -> Point3<f64>;
+    fn move_object(&mut self, d: &Vector3<f64>);
+    /// The point the search should find (scoring only).
+    fn target(&self) -> Point3<f64> {
+        self.object_centre()
+    }
+    /// The screw the arm executes when `screw` is commanded.
+    fn execute(&mut self, screw: &Vector6<f64>) -> Vector6<f64> {
+        *screw
+    }
+    /// Pixel mode's figures.
+    fn figures(&self, _steps: usize) -> Option<SearchPixelFigures> {
+        None
+    }
+    fn sensing(&self) -> &'static str {
+        "points"
+    }
+    fn backend(&self) -> String {
+        "none".into()
+    }
+}
+
+/// Points mode: the clutter scene and the simulated matcher.
+struct PointSensing {
+    scene: ClutterScene,
+    pattern: Vec<u32>,
+    matcher: MatcherConfig,
+    seed: u64,
+}
+
+impl SearchSensing for PointSensing {
+    fn view(&mut self, k: usize, mobile: &PosedCamera, _pick: [f64; 2]) -> Result<Vec<[f64; 2]>> {
+        Ok(match_view(
+            &self.scene,
+            &self.pattern,
+            mobile,
+            &self.matcher,
+            self.seed,
+            k as u64,
+        ))
+    }
+
+    fn object_centre(&self) -> Point3<f64> {
+        self.scene.object_centre
+    }
+
+    fn move_object(&mut self, d: &Vector3<f64>) {
+        self.scene.move_object(d);
+    }
+}
+
+fn validate(s: &SearchScenario) -> Result<()> {
+    if !(s.dt_s > 0.0 && s.max_duration_s > 0.0) {
+        return Err(Error::InvalidConfig(format!(
+            "dt and duration must be positive: {} s, {} s",
+            s.dt_s, s.max_duration_s
+        )));
+    }
+    Ok(())
+}
+
+/// Runs one search.
+pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
+    validate(s)?;
+    let fixed = fixed_wide_camera()?;
+    let mobile_intrinsics = PinholeCamera::from_hfov(60f64.to_radians(), 640, 480)?;
+    if let Some(pixel) = &s.pixels {
+        return super::search_pixels::run(s, pixel, &fixed, &mobile_intrinsics);
+    }
+    let setup = SearchSetup {
+        fixed,
+        mobile: mobile_intrinsics,
+        segment_near_m: s.segment_near_m,
+        segment_length_m: s.segment_length_m,
+    };
+    let object0 = draw_object(s, &fixed)?;
+    let first_pick = first_pick(s, &setup, &object0)?;
+    setup.segment(first_pick)?;
+    let world = draw_world(s, &fixed, &mobile_intrinsics)?;
+    let scene = ClutterScene::new(world.object0, &s.clutter, s.seed);
+    let pattern = scene.reference_ids(&fixed, first_pick, s.patch_radius_px);
+    let mut sensing = PointSensing {
+        scene,
+        pattern,
+        matcher: s.matcher,
+        seed: s.seed,
+    };
+    run_loop(s, setup, s.gains, s.likelihood, world, &mut sensing)
+}
+
+/// Where the object starts (the first draws of [`draw_world`]), to check the pick before the
+/// start is drawn.
+pub(crate) fn draw_object(s: &SearchScenario, fixed: &PosedCamera) -> Result<Point3<f64>> {
+    let w = draw_world(
+        &SearchScenario {
+            start_at_fixed_camera: true,
+            ..s.clone()
+        },
+        fixed,
+        &PinholeCamera::from_hfov(60f64.to_radians(), 640, 480)?,
+    )?;
+    Ok(w.object0)
+}
+
+/// The first pick: the override, else the object's projection in the fixed image.
+pub(crate) fn first_pick(
+    s: &SearchScenario,
+    setup: &SearchSetup,
+    object: &Point3<f64>,
+) -> Result<[f64; 2]> {
+    match s.picked_px {
+        Some(p) => Ok(p),
+        None => setup
+            .fixed
+            .project(object)
+            .ok_or_else(|| Error::Degenerate("object is behind the fixed camera".into())),
+    }
+}
+
+fn observation<'a>(
+    mobile: &PosedCamera,
+    pick: [f64; 2],
+    matches_px: &'a [[f64; 2]],
+    dt_s: f64,
+) -> SearchObservation<'a> {
+    SearchObservation {
+        mobile_from_world: mobile.camera_from_world,
+        picked_px: pick,
+        matches_px,
+        dt_s,
+    }
+}
+
+/// The loop, for either sensing mode: track the pick, step the law (asking the sensing mode
+/// for the views the law chains), execute the screw, score.
+pub(crate) fn run_loop(
+    s: &SearchScenario,
+    setup: SearchSetup,
+    gains: SearchGains,
+    likelihood: DepthLikelihood,
+    world: SearchWorld,
+    sensing: &mut dyn SearchSensing,
+) -> Result<SearchRun> {
+    let first = first_pick(s, &setup, &sensing.object_centre())?;
+    let mut law = EpipolarSearch::new(setup, gains, likelihood, s.stop, first)?;
+    let SearchWorld {
+        object_velocity,
+        world_from_mobile,
+        mut rng,
+        ..
+    } = world;
     let mut camera = FreeCamera {
-        intrinsics: mobile_intrinsics,
+        intrinsics: setup.mobile,
         world_from_camera: world_from_mobile,
     };
+    let bound = object_bound_m(s);
+    let start_view = camera.posed();
+    let in_view_at_start = object_in_view(&start_view, &sensing.object_centre(), bound);
+    let start_angle = angle_to_deg(&start_view, &sensing.object_centre());
 
     let n_steps = (s.max_duration_s / s.dt_s).round() as usize;
     let mut steps = Vec::new();
+    let mut saturated = Vec::new();
     let mut max_during_scan: f64 = 0.0;
     let mut views = 0usize;
     let mut matches_total = 0usize;
-    let mut last_pick = first_pick;
+    let mut last_pick = first;
     let mut final_phase = SearchPhase::Centring;
     for k in 0..n_steps {
         let t = k as f64 * s.dt_s;
         let pick = match s.picked_px {
             Some(p) => p,
             None => {
-                let p = fixed.project(&scene.object_centre).ok_or_else(|| {
-                    Error::Degenerate("object went behind the fixed camera".into())
-                })?;
+                let p = setup
+                    .fixed
+                    .project(&sensing.object_centre())
+                    .ok_or_else(|| {
+                        Error::Degenerate("object went behind the fixed camera".into())
+                    })?;
                 [
                     p[0] + s.pick_noise_px * rng.normal(),
                     p[1] + s.pick_noise_px * rng.normal(),
@@ -247,14 +503,25 @@ pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
         };
         last_pick = pick;
         let posed = camera.posed();
-        // Every view is matched; the law uses them once it scans (which may start this step).
-        let matches = match_view(&scene, &pattern, &posed, &s.matcher, s.seed, k as u64);
-        let out = law.step(&SearchObservation {
-            mobile_from_world: posed.camera_from_world,
-            picked_px: pick,
-            matches_px: &matches,
-            dt_s: s.dt_s,
-        })?;
+        let obs = |matches_px| observation(&posed, pick, matches_px, s.dt_s);
+        // The law chains a view once it scans (which may start this step): only those views
+        // are matched. A centring step is tried on a copy of the law first.
+        let out: SearchOutput = if law.phase() == SearchPhase::Centring {
+            let mut trial = law.clone();
+            let out = trial.step(&obs(&[]))?;
+            if out.view_used {
+                let matches = sensing.view(k, &posed, pick)?;
+                law.step(&obs(&matches))?
+            } else {
+                law = trial;
+                out
+            }
+        } else if matches!(law.phase(), SearchPhase::Scanning { .. }) {
+            let matches = sensing.view(k, &posed, pick)?;
+            law.step(&obs(&matches))?
+        } else {
+            law.step(&obs(&[]))?
+        };
         let e1 = Vector2::new(out.primary_error[0], out.primary_error[1]).norm();
         if out.view_used {
             views += 1;
@@ -264,8 +531,14 @@ pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
             max_during_scan = max_during_scan.max(e1);
         }
         let c = camera.centre_world();
-        let o = scene.object_centre;
+        let o = sensing.object_centre();
         let e2 = out.secondary_error.unwrap_or([f64::NAN; 2]);
+        let lin = Vector3::new(out.screw[0], out.screw[1], out.screw[2]).norm();
+        let ang = Vector3::new(out.screw[3], out.screw[4], out.screw[5]).norm();
+        saturated.push(
+            lin >= gains.max_linear_m_s * (1.0 - 1e-9)
+                || ang >= gains.max_angular_rad_s * (1.0 - 1e-9),
+        );
         steps.push(SearchStep {
             t_s: t,
             phase: phase_name(out.phase),
@@ -290,33 +563,41 @@ pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
         if matches!(out.phase, SearchPhase::Done { .. }) {
             break;
         }
-        camera.apply_screw(&out.screw, s.dt_s);
+        let executed = sensing.execute(&out.screw);
+        camera.apply_screw(&executed, s.dt_s);
         if law.phase() == SearchPhase::Centring {
-            scene.move_object(&(object_velocity * s.dt_s));
+            sensing.move_object(&(object_velocity * s.dt_s));
         }
     }
     // Score against the object's true place on the final segment.
     let segment = setup.segment(last_pick)?;
-    let true_depth = (scene.object_centre - segment.near).dot(&segment.direction);
+    let true_depth = (sensing.target() - segment.near).dot(&segment.direction);
     let posterior = law.posterior();
     let estimate = posterior.refined_depth_m();
     let centring: Vec<(f64, f64)> = steps
         .iter()
-        .filter(|st| st.phase == "centring" && st.primary_error > 0.0)
-        .map(|st| (st.t_s, st.primary_error.ln()))
+        .zip(&saturated)
+        .filter(|(st, sat)| st.phase == "centring" && st.primary_error > 0.0 && !**sat)
+        .map(|(st, _)| (st.t_s, st.primary_error.ln()))
         .collect();
     let (slope, r2) = super::binocular_run::fit_line(&centring);
     let summary = SearchSummary {
         scenario: "epipolar-line-search",
         seed: s.seed,
+        sensing: sensing.sensing(),
+        backend: sensing.backend(),
+        image_size: [setup.mobile.width, setup.mobile.height],
+        mean_matches: matches_total as f64 / views.max(1) as f64,
         depth_estimate_m: estimate,
         true_depth_m: true_depth,
         depth_error_m: (estimate - true_depth).abs(),
         bin_width_m: posterior.bin_width_m(),
         within_one_bin: (estimate - true_depth).abs() <= posterior.bin_width_m(),
         converged: final_phase == SearchPhase::Done { converged: true },
+        object_in_view_at_start: in_view_at_start,
+        start_object_angle_deg: start_angle,
         primary_error_max_during_secondary: max_during_scan,
-        primary_threshold: s.gains.primary_threshold,
+        primary_threshold: gains.primary_threshold,
         primary_rate_per_s: -slope,
         primary_fit_r2: r2,
         views_used: views,
@@ -328,6 +609,7 @@ pub fn run_search(s: &SearchScenario) -> Result<SearchRun> {
         object_speed_m_s: s.object_speed_m_s,
         segment_near_point_m: [segment.near.x, segment.near.y, segment.near.z],
         segment_far_point_m: [segment.far.x, segment.far.y, segment.far.z],
+        pixels: sensing.figures(steps.len()),
     };
     Ok(SearchRun {
         steps,
