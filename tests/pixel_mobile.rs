@@ -164,6 +164,21 @@ fn pixel_mode_refuses_what_does_not_apply_and_bad_options() {
         PixelOptions::default(),
     );
     assert!(msg.contains("outside the workspace") || msg.contains("cannot be served"));
+    // A start the camera sees the scene from, but from which the law's path turns it away
+    // (predicted: 31 % of the goal's objects in view at its worst; such paths lose the scene).
+    let msg = refused(
+        "nonholonomic-epipole",
+        ScenarioOptions {
+            start: Some(episervo::sim::pose::PlanarPose::new(
+                4.1564,
+                -2.7093,
+                -14.356f64.to_radians(),
+            )),
+            ..ScenarioOptions::default()
+        },
+        PixelOptions::default(),
+    );
+    assert!(msg.contains("turns the camera"), "{msg}");
 }
 
 fn tempdir(name: &str) -> std::path::PathBuf {

@@ -209,12 +209,17 @@ pub fn autoepipolar_yaw(
     }
 }
 
-/// Relative image size of the current features against the desired ones: the scale s of the
-/// least-squares fit pᵢ ≈ s·qᵢ + t (scale and image shift both free, so the result does not
-/// depend on where the features are centred), refitted twice on the 80 % of the pairs that
-/// fit best (false matches get large residuals and drop out). 1 when the images coincide;
-/// < 1 when the current view is farther.
+/// Relative image size of the current features against the desired ones: the scale s of
+/// [`similarity_fit`]. 1 when the images coincide; < 1 when the current view is farther.
 pub fn relative_scale(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Option<f64> {
+    similarity_fit(current, desired).map(|(s, _)| s)
+}
+
+/// The least-squares fit pᵢ ≈ s·qᵢ + t of the current features pᵢ to the desired ones qᵢ
+/// (scale and image shift both free, so the scale does not depend on where the features are
+/// centred), refitted three times on the 80 % of the pairs that fit best (false matches get
+/// large residuals and drop out): (s > 0, t in pixels).
+pub fn similarity_fit(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Option<(f64, [f64; 2])> {
     let n = current.len().min(desired.len());
     if n < 3 {
         return None;
@@ -267,7 +272,7 @@ pub fn relative_scale(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Option<f64>
         let keep: Vec<usize> = ranked[..(n * 4).div_ceil(5)].iter().map(|r| r.1).collect();
         model = fit(&keep)?;
     }
-    Some(model.0).filter(|s| *s > 0.0)
+    Some(model).filter(|(s, _)| *s > 0.0)
 }
 
 /// Coordinate-wise median of the points (robust to a few false matches).

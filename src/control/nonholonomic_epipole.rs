@@ -6,7 +6,8 @@
 //! 2. input–output feedback linearisation on y1 = x of the current epipole and y2 = x of the
 //!    desired epipole, with the decoupling matrix evaluated from the measured epipoles and a
 //!    constant distance estimate d̂ > 0, tracking parabolas that reach zero at T_a and T_d;
-//! 3. translate along the optical axis until the current features overlap the desired ones.
+//! 3. translate along the optical axis until the current features overlap the desired ones,
+//!    steering by the epipoles while they are still measured (an addition to the paper, below).
 //!
 //! ## Epipole kinematics (derived here; the paper's printed formulas are garbled)
 //!
@@ -29,8 +30,21 @@
 //! why y2 must reach zero first (T_a > T_d). With d replaced by d̂ the closed loop is
 //! ζ̇1 = −k1 ζ1 + c·ζ2-terms, ζ̇2 = −k2 (d̂/d) ζ2 (+ a feed-forward mismatch that vanishes after
 //! T_d): stable for every d̂ > 0, as the paper states.
+//!
+//! ## Steering in step 3 (not in the paper)
+//!
+//! The paper drives step 3 open loop in heading, so a heading error δ left by step 2 ends as a
+//! lateral error d·δ (0.5° over 10 m is 9 cm). While the baseline still gives epipoles, the
+//! heading relative to the goal is φ = atan(y2/f) − atan(y1/f), and the lateral offset over the
+//! remaining distance is −y2/f. Steering toward the point of the goal's optical axis at a
+//! fraction k of the remaining distance, φ* = atan(y2/(k f)), makes that ratio shrink like
+//! |z|^(1/k − 1): with k = ½ the lateral offset falls like z² and the heading error like z.
+//! Once the size error is below `axis_steer_until` the epipoles are too uncertain; the heading
+//! is then held by the image shift of the current features against the desired ones (near the
+//! goal the two images differ by little more than a yaw), which removes what epipole noise
+//! left in the heading.
 
-use super::measure::{autoepipolar_yaw, bitangents, epipoles, relative_scale};
+use super::measure::{autoepipolar_yaw, bitangents, epipoles, similarity_fit};
 use super::{check_positive, Command, ControlOutput, Controller, Observation};
 use crate::geometry::epipole::dehomogenize;
 use crate::geometry::PinholeCamera;
@@ -53,6 +67,11 @@ pub struct NonholonomicEpipoleGains {
     pub time_current_s: f64,
     /// Step 2: T_d, when the desired epipole's desired trajectory reaches zero (s); T_a > T_d.
     pub time_desired_s: f64,
+    /// Step 2, after T_d: the desired epipole's error is ignored within this band (px, ≥ 0).
+    /// Once the robot is on the goal's axis, moving along it does not change y2, so a
+    /// measurement bias of a pixel or two (far scenes) would otherwise drive it backwards
+    /// without end; step 3's steering removes the lateral offset the band leaves.
+    pub desired_epipole_band_px: f64,
     /// Step 2: constant estimate d̂ of the unknown distance to the goal (m).
     pub distance_estimate_m: f64,
     /// Step 2 ends after T_a once both (filtered) epipoles are within this (px)...
@@ -71,6 +90,14 @@ pub struct NonholonomicEpipoleGains {
     pub translation_gain: f64,
     /// Step 3 ends when |1 − current size / desired size| is below this for a few steps.
     pub scale_tolerance: f64,
+    /// Step 3: heading rate per radian of heading error relative to the steering target (1/s).
+    pub axis_heading_gain: f64,
+    /// Step 3: k, the fraction of the remaining distance at which the steering target lies on
+    /// the goal's optical axis, (0, 1).
+    pub axis_lookahead: f64,
+    /// Step 3 steers by the epipoles while |relative size error| is above this (the epipoles
+    /// degenerate as the baseline vanishes).
+    pub axis_steer_until: f64,
     pub max_speed_mps: f64,
     pub max_yaw_rate_rps: f64,
 }
@@ -85,6 +112,7 @@ impl Default for NonholonomicEpipoleGains {
             time_current_s: 60.0,
             time_desired_s: 20.0,
             distance_estimate_m: 1.0,
+            desired_epipole_band_px: 0.0,
             epipole_tolerance_px: 1.0,
             settle_time_s: 10.0,
             epipole_filter: 0.3,
@@ -92,6 +120,9 @@ impl Default for NonholonomicEpipoleGains {
             singular_band_px: 3.0,
             translation_gain: 2.0,
             scale_tolerance: 0.002,
+            axis_heading_gain: 0.5,
+            axis_lookahead: 0.5,
+            axis_steer_until: 0.15,
             max_speed_mps: 0.8,
             max_yaw_rate_rps: 0.8,
         }
@@ -119,9 +150,25 @@ impl NonholonomicEpipoleGains {
             ("singular_band_px", self.singular_band_px),
             ("translation_gain", self.translation_gain),
             ("scale_tolerance", self.scale_tolerance),
+            ("axis_heading_gain", self.axis_heading_gain),
+            ("axis_lookahead", self.axis_lookahead),
+            ("axis_steer_until", self.axis_steer_until),
             ("max_speed_mps", self.max_speed_mps),
             ("max_yaw_rate_rps", self.max_yaw_rate_rps),
         ])?;
+        if !(self.desired_epipole_band_px >= 0.0 && self.desired_epipole_band_px.is_finite()) {
+            return Err(Error::InvalidConfig(format!(
+                "desired_epipole_band_px must be finite and >= 0, got {}",
+                self.desired_epipole_band_px
+            )));
+        }
+        if self.axis_lookahead >= 1.0 {
+            return Err(Error::InvalidConfig(format!(
+                "axis_lookahead must be in (0, 1), got {}: at 1 or more the lateral offset does \
+                 not shrink faster than the distance",
+                self.axis_lookahead
+            )));
+        }
         if self.epipole_filter > 1.0 || self.desired_epipole_filter > 1.0 {
             return Err(Error::InvalidConfig(format!(
                 "epipole filters must be in (0, 1], got {} and {}",
@@ -216,6 +263,15 @@ impl NonholonomicEpipole {
         }
     }
 
+    /// Whether step 3 still steers by the epipoles (before its first size measurement, or while
+    /// the size error is above `axis_steer_until`).
+    fn steering(&self) -> bool {
+        matches!(self.step, Step::Translate { .. })
+            && self
+                .size_error
+                .is_none_or(|e| e.abs() > self.gains.axis_steer_until)
+    }
+
     fn epipole_x(&self, obs: &Observation) -> Option<(f64, f64)> {
         let e = epipoles(&obs.current, &obs.desired, self.seed ^ self.steps_taken)?;
         let c = dehomogenize(&e.current)?;
@@ -236,17 +292,20 @@ impl Controller for NonholonomicEpipole {
                 signals,
             ));
         }
-        // Epipoles are needed at the end of step 1 and during step 2 only (F degenerates as the
-        // baseline vanishes in step 3). They are low-pass filtered: the law's bandwidth (k1,
-        // k2 ~ 3/s) is far below the 10 Hz measurement noise.
+        // Epipoles are needed at the end of step 1, during step 2 and in step 3 until the size
+        // error falls below `axis_steer_until` (F degenerates as the baseline vanishes). They
+        // are low-pass filtered: the law's bandwidth (k1, k2 ~ 3/s) is far below the 10 Hz
+        // measurement noise.
+        let steering = self.steering();
         let measured = match self.step {
             Step::Rotate { .. } | Step::Epipoles { .. } => self.epipole_x(obs),
+            Step::Translate { .. } if steering => self.epipole_x(obs),
             _ => None,
         };
         if let Some((y1, y2)) = measured {
             let (a1, a2) = (g.epipole_filter, g.desired_epipole_filter);
             let filtered = match (self.step, self.last_epipoles) {
-                (Step::Epipoles { .. }, Some((p1, p2))) => {
+                (Step::Epipoles { .. } | Step::Translate { .. }, Some((p1, p2))) => {
                     (p1 + a1 * (y1 - p1), p2 + a2 * (y2 - p2))
                 }
                 _ => (y1, y2),
@@ -304,7 +363,11 @@ impl Controller for NonholonomicEpipole {
                 signals.push(("epipole_current_reference_px", r1));
                 signals.push(("epipole_desired_reference_px", r2));
                 let nu1 = r1_rate - g.epipole_current_gain * (y1 - r1);
-                let nu2 = r2_rate - g.epipole_desired_gain * (y2 - r2);
+                let mut e2 = y2 - r2;
+                if t >= g.time_desired_s {
+                    e2 = e2.signum() * (e2.abs() - g.desired_epipole_band_px).max(0.0);
+                }
+                let nu2 = r2_rate - g.epipole_desired_gain * e2;
                 let e = decoupling_matrix(y1, y2, f, g.distance_estimate_m, true);
                 let det = e[0][0] * e[1][1] - e[0][1] * e[1][0];
                 signals.push(("decoupling_det", det));
@@ -331,7 +394,7 @@ impl Controller for NonholonomicEpipole {
                 }
             }
             Step::Translate { settled } => {
-                let Some(scale) = relative_scale(&obs.current, &obs.desired) else {
+                let Some((scale, shift)) = similarity_fit(&obs.current, &obs.desired) else {
                     return Ok(ControlOutput::halt(
                         "features too few to measure size",
                         signals,
@@ -346,6 +409,20 @@ impl Controller for NonholonomicEpipole {
                 signals.push(("size_error", raw));
                 signals.push(("size_error_filtered", error));
                 command.forward_mps = g.translation_gain * error;
+                if let (true, Some(_), Some((y1, y2))) = (steering, measured, self.last_epipoles) {
+                    let heading = (y2 / f).atan() - (y1 / f).atan();
+                    let target = (y2 / (g.axis_lookahead * f)).atan();
+                    signals.push(("heading_estimate_deg", heading.to_degrees()));
+                    signals.push(("heading_target_deg", target.to_degrees()));
+                    command.yaw_rate_rps = -g.axis_heading_gain * (heading - target);
+                } else if !steering {
+                    // Near the goal the images differ by little more than a yaw: the fit's
+                    // shift, less what the scale moves the principal point by, is −f·tan φ
+                    // (plus a parallax of f·x/Z that vanishes with the lateral offset x).
+                    let heading = (((1.0 - scale) * self.camera.cx - shift[0]) / f).atan();
+                    signals.push(("heading_estimate_deg", heading.to_degrees()));
+                    command.yaw_rate_rps = -g.axis_heading_gain * heading;
+                }
                 let settled = if error.abs() < g.scale_tolerance {
                     settled + 1
                 } else {
@@ -377,5 +454,86 @@ impl Controller for NonholonomicEpipole {
 
     fn finished(&self) -> bool {
         self.step == Step::Done
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Exact projections of a fixed 3-D point set for a camera at (x, z) with heading φ (the
+    /// optical axis turned toward +x), goal camera at the origin.
+    fn observe(points: &[[f64; 3]], camera: &PinholeCamera, pose: [f64; 3], t: f64) -> Observation {
+        let project = |[x, z, phi]: [f64; 3], p: &[f64; 3]| {
+            let (dx, dz) = (p[0] - x, p[2] - z);
+            let xc = dx * phi.cos() - dz * phi.sin();
+            let zc = dx * phi.sin() + dz * phi.cos();
+            [
+                camera.fx * xc / zc + camera.cx,
+                camera.fy * p[1] / zc + camera.cy,
+            ]
+        };
+        Observation {
+            time_s: t,
+            current: points.iter().map(|p| project(pose, p)).collect(),
+            desired: points.iter().map(|p| project([0.0; 3], p)).collect(),
+            image_width: camera.width,
+            image_height: camera.height,
+        }
+    }
+
+    /// Runs step 3 alone from `pose` (exact measurements, Euler unicycle at 10 Hz) and returns
+    /// the final pose.
+    fn translate_from(pose: [f64; 3], gains: NonholonomicEpipoleGains) -> [f64; 3] {
+        let camera = PinholeCamera::new(500.0, 500.0, 319.5, 239.5, 640, 480).unwrap();
+        let mut state = 0x1234_5678_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let points: Vec<[f64; 3]> = (0..60)
+            .map(|_| [6.0 * next() - 3.0, 3.0 * next() - 1.5, 3.0 + 6.0 * next()])
+            .collect();
+        let mut law = NonholonomicEpipole::new(gains, camera, 7).unwrap();
+        law.step = Step::Translate { settled: 0 };
+        let (dt, mut p) = (0.1, pose);
+        for k in 0..3000 {
+            let out = law
+                .step(&observe(&points, &camera, p, k as f64 * dt), dt)
+                .unwrap();
+            if law.finished() {
+                break;
+            }
+            let c = out.command;
+            p = [
+                p[0] + c.forward_mps * p[2].sin() * dt,
+                p[1] + c.forward_mps * p[2].cos() * dt,
+                p[2] + c.yaw_rate_rps * dt,
+            ];
+        }
+        assert!(law.finished(), "step 3 did not finish");
+        p
+    }
+
+    /// Step 2 leaves a lateral offset and a heading error; the paper's open-loop translation
+    /// keeps the heading and ends off the goal by d·δ, step 3's steering ends on it.
+    #[test]
+    fn step_3_steering_removes_what_step_2_left() {
+        let start = [0.05, -4.0, 0.8f64.to_radians()];
+        let steered = translate_from(start, NonholonomicEpipoleGains::default());
+        let lateral = steered[0].hypot(steered[1]);
+        assert!(lateral < 0.015, "steered: {steered:?}");
+        assert!(steered[2].to_degrees().abs() < 0.1, "steered: {steered:?}");
+        // Without it (a gain so small the heading does not move), the offset stays.
+        let open = translate_from(
+            start,
+            NonholonomicEpipoleGains {
+                axis_heading_gain: 1e-9,
+                ..NonholonomicEpipoleGains::default()
+            },
+        );
+        assert!(open[0].abs() > 0.08, "open loop: {open:?}");
     }
 }

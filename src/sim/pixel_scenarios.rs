@@ -188,6 +188,24 @@ pub fn check_start_in_view(
     if !finite {
         return Err(Error::InvalidInput("start pose must be finite".into()));
     }
+    let (both, goal_seen) = shared_view(start, scene, camera);
+    if goal_seen == 0 || (both as f64) < min_fraction * goal_seen as f64 {
+        return Err(Error::InvalidInput(format!(
+            "start (x {:.2} m, z {:.2} m, heading {:.1}°) cannot be served in pixel mode: its \
+             image shows {both} of the {} objects the goal image shows (needs {:.0} %)",
+            start.x_m,
+            start.z_m,
+            start.heading_rad.to_degrees(),
+            goal_seen,
+            100.0 * min_fraction
+        )));
+    }
+    Ok(())
+}
+
+/// How many of the scene points the goal camera sees (2 % inside the image border, at least
+/// 0.3 m ahead) the camera at `pose` sees too: (both, goal's).
+pub fn shared_view(pose: &PlanarPose, scene: &Scene, camera: &PinholeCamera) -> (usize, usize) {
     let margin = 0.02 * camera.width as f64;
     let sees = |pose: &PlanarPose, p: [f64; 3]| {
         let c = pose.camera_from_world(p);
@@ -206,19 +224,8 @@ pub fn check_start_in_view(
         .copied()
         .filter(|&p| sees(&goal, p))
         .collect();
-    let both = goal_seen.iter().filter(|&&p| sees(start, p)).count();
-    if goal_seen.is_empty() || (both as f64) < min_fraction * goal_seen.len() as f64 {
-        return Err(Error::InvalidInput(format!(
-            "start (x {:.2} m, z {:.2} m, heading {:.1}°) cannot be served in pixel mode: its \
-             image shows {both} of the {} objects the goal image shows (needs {:.0} %)",
-            start.x_m,
-            start.z_m,
-            start.heading_rad.to_degrees(),
-            goal_seen.len(),
-            100.0 * min_fraction
-        )));
-    }
-    Ok(())
+    let both = goal_seen.iter().filter(|&&p| sees(pose, p)).count();
+    (both, goal_seen.len())
 }
 
 /// Pixel mode's tolerances: twice the points-mode ones (a law acting on matched features of
@@ -237,12 +244,26 @@ pub const AUTO_EPIPOLAR_MIN_IN_VIEW: f64 = 1.0;
 /// beyond lose the epipoles in step 2).
 pub const NONHOLONOMIC_MAX_BACKUP_M: f64 = 12.5;
 
+/// The fraction of the goal's objects the camera must keep in view along the law's predicted
+/// path (measured at 320×240: paths down to 36 % converge, 31 % and 23 % lose the scene in
+/// step 2, where the law turns the robot up to 38° to reach the goal's optical axis).
+pub const NONHOLONOMIC_MIN_IN_VIEW_ON_PATH: f64 = 0.35;
+
 /// The path paper 000's law takes from `start` with exact measurements (points mode on the
 /// hall's region, unbounded field of view): its farthest distance behind the goal. The law's
 /// second step backs the robot up (its desired-epipole output f·x/z shrinks fastest by
 /// growing |z|), by 2–5 times the start's distance; a pixel-mode start is served only if
 /// that path keeps the scene matchable.
 pub fn nonholonomic_predicted_backup_m(start: &PlanarPose, seed: u64) -> Result<f64> {
+    Ok(nonholonomic_predicted_path(start, seed)?
+        .iter()
+        .map(|p| -p.z_m)
+        .fold(0.0, f64::max))
+}
+
+/// The poses of the path paper 000's law takes from `start` with exact measurements (see
+/// [`nonholonomic_predicted_backup_m`]), one per control step.
+pub fn nonholonomic_predicted_path(start: &PlanarPose, seed: u64) -> Result<Vec<PlanarPose>> {
     use super::projection::SensorModel;
     use super::runner::{run_closed_loop, LoopConfig};
     let (camera, _, _) = super::scenario::nonholonomic_epipole_setup(seed)?;
@@ -258,17 +279,51 @@ pub fn nonholonomic_predicted_backup_m(start: &PlanarPose, seed: u64) -> Result<
         seed,
     };
     let result = run_closed_loop(&config, &sensor, &scene, *start, &mut law)?;
-    Ok(result
-        .recording
-        .state_series("z_m")
-        .iter()
-        .map(|p| -p.1)
-        .fold(0.0, f64::max))
+    let series = |name| result.recording.state_series(name);
+    let (x, z, heading) = (series("x_m"), series("z_m"), series("heading_rad"));
+    Ok(x.iter()
+        .zip(&z)
+        .zip(&heading)
+        .map(|((x, z), h)| PlanarPose::new(x.1, z.1, h.1))
+        .collect())
 }
 
-/// Refuses a start whose predicted path backs up past [`NONHOLONOMIC_MAX_BACKUP_M`].
-pub fn check_nonholonomic_path(start: &PlanarPose, seed: u64) -> Result<()> {
-    let backup = nonholonomic_predicted_backup_m(start, seed)?;
+/// Refuses a start whose predicted path backs up past [`NONHOLONOMIC_MAX_BACKUP_M`] or turns
+/// the camera away from the scene (below [`NONHOLONOMIC_MIN_IN_VIEW_ON_PATH`] of the goal's
+/// objects in view at some step).
+pub fn check_nonholonomic_path(
+    start: &PlanarPose,
+    seed: u64,
+    scene: &Scene,
+    camera: &PinholeCamera,
+) -> Result<()> {
+    let path = nonholonomic_predicted_path(start, seed)?;
+    let backup = path.iter().map(|p| -p.z_m).fold(0.0, f64::max);
+    let (worst, at) = path
+        .iter()
+        .enumerate()
+        .map(|(k, pose)| {
+            let (both, goal) = shared_view(pose, scene, camera);
+            (both as f64 / goal.max(1) as f64, k)
+        })
+        .fold((f64::INFINITY, 0), |a, b| if b.0 < a.0 { b } else { a });
+    if worst < NONHOLONOMIC_MIN_IN_VIEW_ON_PATH {
+        let pose = path[at];
+        return Err(Error::InvalidInput(format!(
+            "start (x {:.2} m, z {:.2} m, heading {:.1}°) cannot be served in pixel mode: the \
+             law's path from it turns the camera to heading {:.1}° at (x {:.2} m, z {:.2} m), \
+             where its image shows {:.0} % of the objects the goal image shows (pixel mode \
+             needs {:.0} % along the whole path)",
+            start.x_m,
+            start.z_m,
+            start.heading_rad.to_degrees(),
+            pose.heading_rad.to_degrees(),
+            pose.x_m,
+            pose.z_m,
+            100.0 * worst,
+            100.0 * NONHOLONOMIC_MIN_IN_VIEW_ON_PATH
+        )));
+    }
     if backup > NONHOLONOMIC_MAX_BACKUP_M {
         return Err(Error::InvalidInput(format!(
             "start (x {:.2} m, z {:.2} m, heading {:.1}°) cannot be served in pixel mode: the \
@@ -296,7 +351,7 @@ pub fn nonholonomic_seeded_start(seed: u64, width: u32, height: u32) -> Result<P
         let heading = rng.range(-45.0, 45.0).to_radians();
         let pose = PlanarPose::new(d * bearing.sin(), -d * bearing.cos(), heading);
         if check_start_in_view(&pose, &scene.landmarks, &camera, NONHOLONOMIC_MIN_IN_VIEW).is_ok()
-            && check_nonholonomic_path(&pose, seed).is_ok()
+            && check_nonholonomic_path(&pose, seed, &scene.landmarks, &camera).is_ok()
         {
             return Ok(pose);
         }
@@ -316,12 +371,14 @@ pub fn pixel_frontend_config() -> FrontendConfig {
     FrontendConfig {
         cell_size: 16,
         per_cell: 8,
-        max_features: 4000,
+        max_features: 2000,
         ..FrontendConfig::default()
     }
 }
 
-pub(crate) fn pipeline(
+/// The servo pipeline pixel mode runs a law in: the front end of [`pixel_frontend_config`] on
+/// `pixel.backend` (stage profiling off: one submission per frame), RANSAC seeded with `seed`.
+pub fn pipeline(
     pixel: &PixelOptions,
     model: GeometryModel,
     seed: u64,
@@ -421,6 +478,11 @@ pub(crate) fn into_loop_result(result: PixelLoopResult) -> (LoopResult, PixelLoo
 pub fn nonholonomic_pixel_gains() -> NonholonomicEpipoleGains {
     NonholonomicEpipoleGains {
         translation_gain: 8.0,
+        // The hall's boxes are 12–30 m ahead, so a relative size error ε stops the robot
+        // ε·Z off the goal: 0.002 (points mode's scene is 3 m deep) is 4–6 cm here.
+        scale_tolerance: 0.0005,
+        // Measured: the far hall biases y2 by up to 3 px at 13 m behind the goal.
+        desired_epipole_band_px: 4.0,
         ..NonholonomicEpipoleGains::default()
     }
 }
@@ -433,7 +495,7 @@ fn run_nonholonomic(options: &ScenarioOptions, pixel: &PixelOptions) -> Result<S
     let start = options.start.unwrap_or(default_start);
     super::scenario::check_start_behind_goal(&start, &scene.landmarks, 8.0, 90.0)?;
     check_start_in_view(&start, &scene.landmarks, &camera, NONHOLONOMIC_MIN_IN_VIEW)?;
-    check_nonholonomic_path(&start, options.seed)?;
+    check_nonholonomic_path(&start, options.seed, &scene.landmarks, &camera)?;
     let law = NonholonomicEpipole::new(
         gains,
         law_camera(&camera, options.focal_scale)?,
