@@ -42,75 +42,12 @@ use std::collections::BTreeSet;
 
 use nalgebra::{Matrix3, Vector3};
 
+pub use super::planar::PlanarPose;
+use super::planar::{integrate_unicycle, wrap_angle};
 use super::{check_positive, Command, ControlOutput, Controller, Observation};
 use crate::geometry::homography;
 use crate::geometry::PinholeCamera;
 use crate::{Error, Result};
-
-/// The law's pose of the base in the goal camera's frame: position in the floor plane (x right,
-/// z forward) and heading (0 = the goal's, positive turns the optical axis toward +x), the
-/// camera level at y = 0. The simulator's `sim::pose::PlanarPose` has the same convention; the
-/// law keeps its own so that `control` needs nothing from `sim`.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct PlanarPose {
-    pub x_m: f64,
-    pub z_m: f64,
-    pub heading_rad: f64,
-}
-
-impl PlanarPose {
-    pub fn new(x_m: f64, z_m: f64, heading_rad: f64) -> Self {
-        Self {
-            x_m,
-            z_m,
-            heading_rad,
-        }
-    }
-
-    /// A goal-frame point in this camera's frame.
-    pub fn camera_from_world(&self, world: [f64; 3]) -> [f64; 3] {
-        let (s, c) = self.heading_rad.sin_cos();
-        let dx = world[0] - self.x_m;
-        let dz = world[2] - self.z_m;
-        [c * dx - s * dz, world[1], s * dx + c * dz]
-    }
-
-    pub fn distance_to(&self, other: &PlanarPose) -> f64 {
-        (self.x_m - other.x_m).hypot(self.z_m - other.z_m)
-    }
-}
-
-/// An angle wrapped to (−π, π].
-fn wrap_angle(a: f64) -> f64 {
-    let tau = std::f64::consts::TAU;
-    let mut w = a % tau;
-    if w > std::f64::consts::PI {
-        w -= tau;
-    } else if w <= -std::f64::consts::PI {
-        w += tau;
-    }
-    w
-}
-
-/// The unicycle's motion over `dt_s` at constant speeds (an arc, or a segment when ω ≈ 0):
-/// the law's odometry from the commands it sent.
-fn integrate_unicycle(
-    pose: PlanarPose,
-    forward_mps: f64,
-    yaw_rate_rps: f64,
-    dt_s: f64,
-) -> PlanarPose {
-    let h0 = pose.heading_rad;
-    let h1 = h0 + yaw_rate_rps * dt_s;
-    let (dx, dz) = if yaw_rate_rps.abs() < 1e-9 {
-        let hm = 0.5 * (h0 + h1);
-        (forward_mps * dt_s * hm.sin(), forward_mps * dt_s * hm.cos())
-    } else {
-        let r = forward_mps / yaw_rate_rps;
-        (r * (h0.cos() - h1.cos()), r * (h1.sin() - h0.sin()))
-    };
-    PlanarPose::new(pose.x_m + dx, pose.z_m + dz, h1)
-}
 
 /// Gains and limits (the paper's λ_v, λ_ω, ε and margins a).
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -7,6 +7,7 @@ pub mod auto_epipolar;
 pub mod landmark_fov;
 pub mod measure;
 pub mod nonholonomic_epipole;
+pub mod planar;
 // Manipulator laws (issue 5).
 pub mod bayes_depth;
 pub mod binocular;
