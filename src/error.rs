@@ -31,6 +31,9 @@ pub enum Error {
         path: PathBuf,
         source: std::io::Error,
     },
+    /// An output (a file, or standard output) that cannot be written.
+    #[error("cannot write {path}: {message}")]
+    Write { path: PathBuf, message: String },
     /// A JSON file that does not parse or has the wrong shape.
     #[error("{path}: malformed JSON: {message}")]
     Json { path: PathBuf, message: String },

@@ -69,11 +69,37 @@ impl SideBySide {
         );
     }
 
+    /// Writes the canvas to `path` in the format its extension names (PNG, JPEG or GIF),
+    /// whole or not at all (a temporary file beside it, then a rename).
     pub fn save(&self, path: &std::path::Path) -> crate::Result<()> {
-        self.canvas.save(path).map_err(|e| crate::Error::Image {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+        crate::sim::outputs::write_atomic(path, &self.encode(path)?)
+    }
+
+    /// The canvas encoded in the format `path`'s extension names.
+    pub fn encode(&self, path: &std::path::Path) -> crate::Result<Vec<u8>> {
+        let format = overlay_format(path)?;
+        let mut bytes = std::io::Cursor::new(Vec::new());
+        self.canvas
+            .write_to(&mut bytes, format)
+            .map_err(|e| crate::Error::Write {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
+        Ok(bytes.into_inner())
+    }
+}
+
+/// The picture format an overlay path asks for by its extension; an error names the ones
+/// episervo writes, so a bad path fails before any work.
+pub fn overlay_format(path: &std::path::Path) -> crate::Result<image::ImageFormat> {
+    match image::ImageFormat::from_path(path) {
+        Ok(f @ (image::ImageFormat::Png | image::ImageFormat::Jpeg | image::ImageFormat::Gif)) => {
+            Ok(f)
+        }
+        _ => Err(crate::Error::InvalidInput(format!(
+            "overlay {}: the file name must end in .png, .jpg or .gif",
+            path.display()
+        ))),
     }
 }
 

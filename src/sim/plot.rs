@@ -95,143 +95,151 @@ pub struct Panel {
 pub fn trajectory_png(path: &Path, plot: &TrajectoryPlot) -> Result<()> {
     ensure_font();
     let (width, height) = (900u32, 800u32);
-    let root = BitMapBackend::new(path, (width, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+    let (png_width, png_height): (u32, u32) = (width, height);
+    let mut pixels = vec![0u8; png_width as usize * png_height as usize * 3];
+    {
+        let root =
+            BitMapBackend::with_buffer(&mut pixels, (png_width, png_height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
 
-    let mut all: Vec<(f64, f64)> = plot.points.clone();
-    all.extend(plot.markers.iter().map(|m| m.at));
-    all.extend(plot.scene.iter().copied());
-    for ((cx, cy), r) in &plot.circles {
-        all.push((cx - r, cy - r));
-        all.push((cx + r, cy + r));
-    }
-    let (mut x0, mut x1, mut y0, mut y1) = bounds(&all);
-    // Equal aspect: widen the narrower range about its centre.
-    let plot_w = (width - 100) as f64;
-    let plot_h = (height - 110) as f64;
-    let sx = (x1 - x0) / plot_w;
-    let sy = (y1 - y0) / plot_h;
-    if sx > sy {
-        let mid = 0.5 * (y0 + y1);
-        let half = 0.5 * sx * plot_h;
-        (y0, y1) = (mid - half, mid + half);
-    } else {
-        let mid = 0.5 * (x0 + x1);
-        let half = 0.5 * sy * plot_w;
-        (x0, x1) = (mid - half, mid + half);
-    }
-
-    let mut chart = ChartBuilder::on(&root)
-        .caption(&plot.title, (FONT, 22))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(55)
-        .build_cartesian_2d(x0..x1, y0..y1)
-        .map_err(|e| plot_err(path, e))?;
-    chart
-        .configure_mesh()
-        .x_desc(plot.x_label.as_str())
-        .y_desc(plot.y_label.as_str())
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(|e| plot_err(path, e))?;
-
-    for ((cx, cy), r) in &plot.circles {
-        let circle: Vec<(f64, f64)> = (0..=180)
-            .map(|k| {
-                let a = k as f64 * std::f64::consts::TAU / 180.0;
-                (cx + r * a.cos(), cy + r * a.sin())
-            })
-            .collect();
-        chart
-            .draw_series(std::iter::once(plotters::element::DashedPathElement::new(
-                circle,
-                5,
-                4,
-                RGBColor(150, 150, 150).stroke_width(1),
-            )))
-            .map_err(|e| plot_err(path, e))?;
-    }
-    if !plot.scene.is_empty() {
-        chart
-            .draw_series(
-                plot.scene
-                    .iter()
-                    .map(|&p| Cross::new(p, 4, RGBColor(110, 110, 110).stroke_width(1))),
-            )
-            .map_err(|e| plot_err(path, e))?
-            .label("scene points")
-            .legend(|(x, y)| Cross::new((x + 10, y), 4, RGBColor(110, 110, 110)));
-    }
-
-    // One polyline per contiguous phase run, coloured by the phase's first-appearance index.
-    let mut phase_names: Vec<&str> = Vec::new();
-    for p in &plot.phases {
-        if !phase_names.contains(&p.as_str()) {
-            phase_names.push(p);
+        let mut all: Vec<(f64, f64)> = plot.points.clone();
+        all.extend(plot.markers.iter().map(|m| m.at));
+        all.extend(plot.scene.iter().copied());
+        for ((cx, cy), r) in &plot.circles {
+            all.push((cx - r, cy - r));
+            all.push((cx + r, cy + r));
         }
-    }
-    let mut start = 0;
-    let n = plot.points.len().min(plot.phases.len());
-    while start < n {
-        let mut end = start;
-        while end + 1 < n && plot.phases[end + 1] == plot.phases[start] {
-            end += 1;
+        let (mut x0, mut x1, mut y0, mut y1) = bounds(&all);
+        // Equal aspect: widen the narrower range about its centre.
+        let plot_w = (width - 100) as f64;
+        let plot_h = (height - 110) as f64;
+        let sx = (x1 - x0) / plot_w;
+        let sy = (y1 - y0) / plot_h;
+        if sx > sy {
+            let mid = 0.5 * (y0 + y1);
+            let half = 0.5 * sx * plot_h;
+            (y0, y1) = (mid - half, mid + half);
+        } else {
+            let mid = 0.5 * (x0 + x1);
+            let half = 0.5 * sy * plot_w;
+            (x0, x1) = (mid - half, mid + half);
         }
-        let idx = phase_names
-            .iter()
-            .position(|p| *p == plot.phases[start])
-            .unwrap_or(0);
-        // Include the next point so consecutive runs join up.
-        let stop = (end + 2).min(n);
-        chart
-            .draw_series(LineSeries::new(
-                plot.points[start..stop].iter().copied(),
-                colour(idx).stroke_width(3),
-            ))
-            .map_err(|e| plot_err(path, e))?;
-        start = end + 1;
-    }
-    for (i, name) in phase_names.iter().enumerate() {
-        let c = colour(i);
-        chart
-            .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
-            .map_err(|e| plot_err(path, e))?
-            .label(name.to_string())
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3)));
-    }
 
-    let arrow_len = 0.06 * (x1 - x0).max(y1 - y0);
-    for m in &plot.markers {
-        chart
-            .draw_series(std::iter::once(Circle::new(m.at, 6, BLACK.filled())))
+        let mut chart = ChartBuilder::on(&root)
+            .caption(&plot.title, (FONT, 22))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(55)
+            .build_cartesian_2d(x0..x1, y0..y1)
             .map_err(|e| plot_err(path, e))?;
-        if let Some(a) = m.arrow_angle_rad {
-            let tip = (m.at.0 + arrow_len * a.cos(), m.at.1 + arrow_len * a.sin());
+        chart
+            .configure_mesh()
+            .x_desc(plot.x_label.as_str())
+            .y_desc(plot.y_label.as_str())
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(|e| plot_err(path, e))?;
+
+        for ((cx, cy), r) in &plot.circles {
+            let circle: Vec<(f64, f64)> = (0..=180)
+                .map(|k| {
+                    let a = k as f64 * std::f64::consts::TAU / 180.0;
+                    (cx + r * a.cos(), cy + r * a.sin())
+                })
+                .collect();
             chart
-                .draw_series(std::iter::once(PathElement::new(
-                    vec![m.at, tip],
-                    BLACK.stroke_width(2),
+                .draw_series(std::iter::once(plotters::element::DashedPathElement::new(
+                    circle,
+                    5,
+                    4,
+                    RGBColor(150, 150, 150).stroke_width(1),
+                )))
+                .map_err(|e| plot_err(path, e))?;
+        }
+        if !plot.scene.is_empty() {
+            chart
+                .draw_series(
+                    plot.scene
+                        .iter()
+                        .map(|&p| Cross::new(p, 4, RGBColor(110, 110, 110).stroke_width(1))),
+                )
+                .map_err(|e| plot_err(path, e))?
+                .label("scene points")
+                .legend(|(x, y)| Cross::new((x + 10, y), 4, RGBColor(110, 110, 110)));
+        }
+
+        // One polyline per contiguous phase run, coloured by the phase's first-appearance index.
+        let mut phase_names: Vec<&str> = Vec::new();
+        for p in &plot.phases {
+            if !phase_names.contains(&p.as_str()) {
+                phase_names.push(p);
+            }
+        }
+        let mut start = 0;
+        let n = plot.points.len().min(plot.phases.len());
+        while start < n {
+            let mut end = start;
+            while end + 1 < n && plot.phases[end + 1] == plot.phases[start] {
+                end += 1;
+            }
+            let idx = phase_names
+                .iter()
+                .position(|p| *p == plot.phases[start])
+                .unwrap_or(0);
+            // Include the next point so consecutive runs join up.
+            let stop = (end + 2).min(n);
+            chart
+                .draw_series(LineSeries::new(
+                    plot.points[start..stop].iter().copied(),
+                    colour(idx).stroke_width(3),
+                ))
+                .map_err(|e| plot_err(path, e))?;
+            start = end + 1;
+        }
+        for (i, name) in phase_names.iter().enumerate() {
+            let c = colour(i);
+            chart
+                .draw_series(std::iter::empty::<PathElement<(f64, f64)>>())
+                .map_err(|e| plot_err(path, e))?
+                .label(name.to_string())
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 20, y)], c.stroke_width(3))
+                });
+        }
+
+        let arrow_len = 0.06 * (x1 - x0).max(y1 - y0);
+        for m in &plot.markers {
+            chart
+                .draw_series(std::iter::once(Circle::new(m.at, 6, BLACK.filled())))
+                .map_err(|e| plot_err(path, e))?;
+            if let Some(a) = m.arrow_angle_rad {
+                let tip = (m.at.0 + arrow_len * a.cos(), m.at.1 + arrow_len * a.sin());
+                chart
+                    .draw_series(std::iter::once(PathElement::new(
+                        vec![m.at, tip],
+                        BLACK.stroke_width(2),
+                    )))
+                    .map_err(|e| plot_err(path, e))?;
+            }
+            chart
+                .draw_series(std::iter::once(Text::new(
+                    m.label.clone(),
+                    (m.at.0 + 0.015 * (x1 - x0), m.at.1 + 0.015 * (y1 - y0)),
+                    (FONT, 16),
                 )))
                 .map_err(|e| plot_err(path, e))?;
         }
         chart
-            .draw_series(std::iter::once(Text::new(
-                m.label.clone(),
-                (m.at.0 + 0.015 * (x1 - x0), m.at.1 + 0.015 * (y1 - y0)),
-                (FONT, 16),
-            )))
+            .configure_series_labels()
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .position(SeriesLabelPosition::UpperRight)
+            .draw()
             .map_err(|e| plot_err(path, e))?;
+        root.present().map_err(|e| plot_err(path, e))?;
     }
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 14))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(|e| plot_err(path, e))?;
-    root.present().map_err(|e| plot_err(path, e))
+    super::outputs::save_rgb_png_atomic(path, png_width, png_height, pixels)
 }
 
 /// Draws stacked panels sharing the time axis; `phase_spans` (phase, start, end) are shaded
@@ -249,30 +257,36 @@ pub fn time_series_png(
         ));
     }
     let height = 60 + 300 * panels.len() as u32;
-    let root = BitMapBackend::new(path, (1000, height)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
-    let root = root
-        .titled(title, (FONT, 22))
-        .map_err(|e| plot_err(path, e))?;
-    let areas = root.split_evenly((panels.len(), 1));
+    let (png_width, png_height): (u32, u32) = (1000, height);
+    let mut pixels = vec![0u8; png_width as usize * png_height as usize * 3];
+    {
+        let root =
+            BitMapBackend::with_buffer(&mut pixels, (png_width, png_height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| plot_err(path, e))?;
+        let root = root
+            .titled(title, (FONT, 22))
+            .map_err(|e| plot_err(path, e))?;
+        let areas = root.split_evenly((panels.len(), 1));
 
-    let mut t_all: Vec<f64> = panels
-        .iter()
-        .flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0)))
-        .collect();
-    t_all.extend(phase_spans.iter().flat_map(|s| [s.1, s.2]));
-    let (t0, t1) = finite_range(&t_all);
+        let mut t_all: Vec<f64> = panels
+            .iter()
+            .flat_map(|p| p.series.iter().flat_map(|s| s.points.iter().map(|q| q.0)))
+            .collect();
+        t_all.extend(phase_spans.iter().flat_map(|s| [s.1, s.2]));
+        let (t0, t1) = finite_range(&t_all);
 
-    let mut phase_names: Vec<&str> = Vec::new();
-    for (p, _, _) in phase_spans {
-        if !phase_names.contains(&p.as_str()) {
-            phase_names.push(p);
+        let mut phase_names: Vec<&str> = Vec::new();
+        for (p, _, _) in phase_spans {
+            if !phase_names.contains(&p.as_str()) {
+                phase_names.push(p);
+            }
         }
+        for (panel, area) in panels.iter().zip(areas.iter()) {
+            draw_panel(path, area, panel, (t0, t1), phase_spans, &phase_names)?;
+        }
+        root.present().map_err(|e| plot_err(path, e))?;
     }
-    for (panel, area) in panels.iter().zip(areas.iter()) {
-        draw_panel(path, area, panel, (t0, t1), phase_spans, &phase_names)?;
-    }
-    root.present().map_err(|e| plot_err(path, e))
+    super::outputs::save_rgb_png_atomic(path, png_width, png_height, pixels)
 }
 
 fn draw_panel(

@@ -61,59 +61,65 @@ pub fn posterior_png(
     let views = history.len();
     let bins = history[0].len().max(1);
     let width_m = length_m / bins as f64;
-    let root = BitMapBackend::new(path, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE).map_err(|e| err(path, e))?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, (FONT, 20))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0f64..views as f64, 0f64..length_m)
-        .map_err(|e| err(path, e))?;
-    chart
-        .configure_mesh()
-        .disable_mesh()
-        .x_desc("view (chained posterior after each view; colour: log10(p / max), −6 … 0)")
-        .y_desc("depth along the segment (m)")
-        .label_style((FONT, 14))
-        .draw()
-        .map_err(|e| err(path, e))?;
-    for (v, posterior) in history.iter().enumerate() {
-        let max = posterior.iter().cloned().fold(0.0, f64::max).max(1e-300);
-        chart
-            .draw_series(posterior.iter().enumerate().map(|(b, p)| {
-                Rectangle::new(
-                    [
-                        (v as f64, b as f64 * width_m),
-                        (v as f64 + 1.0, (b + 1) as f64 * width_m),
-                    ],
-                    ramp(((p / max).max(1e-300).log10() + 6.0) / 6.0).filled(),
-                )
-            }))
+    let (png_width, png_height): (u32, u32) = (1000, 600);
+    let mut pixels = vec![0u8; png_width as usize * png_height as usize * 3];
+    {
+        let root =
+            BitMapBackend::with_buffer(&mut pixels, (png_width, png_height)).into_drawing_area();
+        root.fill(&WHITE).map_err(|e| err(path, e))?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, (FONT, 20))
+            .margin(15)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..views as f64, 0f64..length_m)
             .map_err(|e| err(path, e))?;
+        chart
+            .configure_mesh()
+            .disable_mesh()
+            .x_desc("view (chained posterior after each view; colour: log10(p / max), −6 … 0)")
+            .y_desc("depth along the segment (m)")
+            .label_style((FONT, 14))
+            .draw()
+            .map_err(|e| err(path, e))?;
+        for (v, posterior) in history.iter().enumerate() {
+            let max = posterior.iter().cloned().fold(0.0, f64::max).max(1e-300);
+            chart
+                .draw_series(posterior.iter().enumerate().map(|(b, p)| {
+                    Rectangle::new(
+                        [
+                            (v as f64, b as f64 * width_m),
+                            (v as f64 + 1.0, (b + 1) as f64 * width_m),
+                        ],
+                        ramp(((p / max).max(1e-300).log10() + 6.0) / 6.0).filled(),
+                    )
+                }))
+                .map_err(|e| err(path, e))?;
+        }
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, true_depth_m), (views as f64, true_depth_m)],
+                RED.stroke_width(2),
+            ))
+            .map_err(|e| err(path, e))?
+            .label(format!("true depth {true_depth_m:.3} m"))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
+        chart
+            .draw_series(LineSeries::new(
+                [(0.0, estimate_m), (views as f64, estimate_m)],
+                WHITE.stroke_width(1),
+            ))
+            .map_err(|e| err(path, e))?
+            .label(format!("estimate {estimate_m:.3} m"))
+            .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
+        chart
+            .configure_series_labels()
+            .label_font((FONT, 14))
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .draw()
+            .map_err(|e| err(path, e))?;
+        root.present().map_err(|e| err(path, e))?;
     }
-    chart
-        .draw_series(LineSeries::new(
-            [(0.0, true_depth_m), (views as f64, true_depth_m)],
-            RED.stroke_width(2),
-        ))
-        .map_err(|e| err(path, e))?
-        .label(format!("true depth {true_depth_m:.3} m"))
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], RED.stroke_width(2)));
-    chart
-        .draw_series(LineSeries::new(
-            [(0.0, estimate_m), (views as f64, estimate_m)],
-            WHITE.stroke_width(1),
-        ))
-        .map_err(|e| err(path, e))?
-        .label(format!("estimate {estimate_m:.3} m"))
-        .legend(|(x, y)| PathElement::new([(x, y), (x + 20, y)], BLACK.stroke_width(1)));
-    chart
-        .configure_series_labels()
-        .label_font((FONT, 14))
-        .background_style(WHITE.mix(0.8))
-        .border_style(BLACK)
-        .draw()
-        .map_err(|e| err(path, e))?;
-    root.present().map_err(|e| err(path, e))
+    super::outputs::save_rgb_png_atomic(path, png_width, png_height, pixels)
 }

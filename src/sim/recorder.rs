@@ -182,14 +182,14 @@ impl Recording {
     }
 
     /// Writes the steps as CSV: time_s, state columns, command columns, phase, series columns
-    /// (empty cell where a series has no value at that step).
+    /// (empty cell where a series has no value at that step). The file is written whole or not
+    /// at all (a temporary file beside it, then a rename).
     pub fn write_csv(&self, path: &Path) -> Result<()> {
         let io_err = |source| Error::Io {
             path: path.to_path_buf(),
             source,
         };
-        let file = std::fs::File::create(path).map_err(io_err)?;
-        let mut out = std::io::BufWriter::new(file);
+        let mut out: Vec<u8> = Vec::new();
         let series_names = self.series_names();
         let mut header = vec!["time_s".to_string()];
         header.extend(self.state_names.iter().cloned());
@@ -213,7 +213,7 @@ impl Recording {
             }
             writeln!(out, "{}", row.join(",")).map_err(io_err)?;
         }
-        out.flush().map_err(io_err)
+        super::outputs::write_atomic(path, &out)
     }
 }
 
