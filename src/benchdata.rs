@@ -17,11 +17,17 @@ pub fn bundled(name: &str) -> PathBuf {
         .join(name)
 }
 
+/// `data/motorcycle_left.png`, embedded: the default current frame of `episervo match` and
+/// `estimate`, there even when the source tree is not.
+pub const MOTORCYCLE_LEFT_PNG: &[u8] = include_bytes!("../data/motorcycle_left.png");
+/// `data/motorcycle_right.png`, embedded: the default desired frame.
+pub const MOTORCYCLE_RIGHT_PNG: &[u8] = include_bytes!("../data/motorcycle_right.png");
+
 /// The bundled rectified pair at its native 741×500: (current = left, desired = right).
 pub fn motorcycle_pair() -> Result<(GrayImage, GrayImage)> {
     Ok((
-        crate::imageio::load_gray(&bundled("motorcycle_left.png"))?,
-        crate::imageio::load_gray(&bundled("motorcycle_right.png"))?,
+        crate::imageio::decode_gray(MOTORCYCLE_LEFT_PNG, Path::new("motorcycle_left.png"))?,
+        crate::imageio::decode_gray(MOTORCYCLE_RIGHT_PNG, Path::new("motorcycle_right.png"))?,
     ))
 }
 

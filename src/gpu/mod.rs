@@ -3,7 +3,9 @@
 //! Selection order: `WGPU_ADAPTER_NAME` (a case-insensitive substring of the adapter name) if
 //! set, else a hardware adapter (discrete, then integrated, then virtual), else the software
 //! fallback (Mesa's lavapipe through Vulkan). `WGPU_BACKEND` restricts the backends searched.
-//! Unlike wgpu's own helper, a name that matches nothing is a typed error, not a panic.
+//! Unlike wgpu's own helpers, a name that matches nothing is a typed error, not a panic, and a
+//! `WGPU_BACKEND` that names an unknown backend (or one with no adapter here) is an error that
+//! names the variable rather than "no adapter".
 //!
 //! Stages never create a context: they take `&GpuContext`, so tests and the front end inject one.
 
@@ -96,9 +98,14 @@ impl GpuContext {
     }
 
     async fn new_async(request: &AdapterRequest) -> Result<Self> {
+        let from_env = match request.backends {
+            Some(_) => None,
+            None => backends_from_env()?,
+        };
         let backends = request
             .backends
-            .unwrap_or_else(|| wgpu::Backends::from_env().unwrap_or(wgpu::Backends::PRIMARY));
+            .or(from_env.as_ref().map(|(_, b)| *b))
+            .unwrap_or(wgpu::Backends::PRIMARY);
         let mut descriptor = wgpu::InstanceDescriptor::new_without_display_handle();
         descriptor.backends = backends;
         descriptor.flags = wgpu::InstanceFlags::from_build_config().with_env();
@@ -109,6 +116,12 @@ impl GpuContext {
             .clone()
             .or_else(|| std::env::var("WGPU_ADAPTER_NAME").ok())
             .filter(|n| !n.trim().is_empty());
+        if let (true, Some((text, _))) = (adapters.is_empty(), &from_env) {
+            return Err(Error::InvalidConfig(format!(
+                "WGPU_BACKEND={text:?}: no adapter on that backend here; unset WGPU_BACKEND to \
+                 search Vulkan, Metal and DX12"
+            )));
+        }
         let adapter = choose(adapters, name.as_deref(), request.require_hardware)?;
         let info = adapter.get_info();
         let limits = adapter.limits();
@@ -162,6 +175,43 @@ impl GpuContext {
         }
     }
 }
+
+/// The backends `WGPU_BACKEND` names (comma-separated, case-insensitive), with its text;
+/// `None` when it is unset or empty. Unlike wgpu's own reader, which skips names it does not
+/// know (and so searches no backend at all), an unknown name is an error that names the variable.
+pub fn backends_from_env() -> Result<Option<(String, wgpu::Backends)>> {
+    let text = match std::env::var("WGPU_BACKEND") {
+        Ok(text) => text,
+        Err(std::env::VarError::NotPresent) => return Ok(None),
+        Err(std::env::VarError::NotUnicode(raw)) => {
+            return Err(Error::InvalidConfig(format!(
+                "WGPU_BACKEND={raw:?} is not text; {KNOWN_BACKENDS}"
+            )))
+        }
+    };
+    if text.trim().is_empty() {
+        return Ok(None);
+    }
+    let mut backends = wgpu::Backends::empty();
+    for name in text.split(',') {
+        let name = name.trim().to_lowercase();
+        backends |= match name.as_str() {
+            "vulkan" | "vk" => wgpu::Backends::VULKAN,
+            "dx12" | "d3d12" => wgpu::Backends::DX12,
+            "metal" | "mtl" => wgpu::Backends::METAL,
+            "opengl" | "gles" | "gl" => wgpu::Backends::GL,
+            _ => {
+                return Err(Error::InvalidConfig(format!(
+                    "WGPU_BACKEND={text:?}: unknown backend {name:?}; {KNOWN_BACKENDS}"
+                )))
+            }
+        };
+    }
+    Ok(Some((text, backends)))
+}
+
+const KNOWN_BACKENDS: &str =
+    "it takes a comma-separated list of vulkan, metal, dx12 and gl (or leave it unset)";
 
 /// Pick one adapter: by name when asked, else hardware first, software last.
 fn choose(

@@ -153,7 +153,10 @@ impl Frontend {
                 };
                 match GpuContext::new(&request) {
                     Ok(ctx) => Engine::Gpu(Box::new(GpuEngine::new(Arc::new(ctx))?)),
-                    Err(_) => Engine::Cpu,
+                    // No hardware adapter is what `Auto` exists for; a `WGPU_ADAPTER_NAME` or
+                    // `WGPU_BACKEND` that names nothing present is the user's error, as in `Gpu`.
+                    Err(Error::NoAdapter { .. } | Error::NoHardwareAdapter { .. }) => Engine::Cpu,
+                    Err(e) => return Err(e),
                 }
             }
         };
