@@ -29,19 +29,49 @@ enum Command {
     Estimate(cli::estimate::EstimateArgs),
 }
 
+/// The exit status of a process that wrote to a closed pipe: what the shell reports for a
+/// Unix tool killed by SIGPIPE (128 + 13), without a message, so `episervo info | head -1`
+/// behaves as `yes | head -1` does.
+const BROKEN_PIPE_STATUS: u8 = 141;
+
 fn main() -> std::process::ExitCode {
-    let cli = Cli::parse();
-    let result = match cli.command {
-        Command::Info(args) => cli::info::run(args),
-        Command::Match(args) => cli::matching::run(args),
-        Command::Simulate(args) => cli::simulate::run(args),
-        Command::Fit(args) => cli::fit::run(args),
-        Command::Estimate(args) => cli::estimate::run(args),
-    };
-    match result {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+    cli::runtime_dir::ensure();
+    let mut out = cli::output::Output::default();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        // --help and --version go to standard output through the same writer as the rest.
+        Err(e) if !e.use_stderr() => {
+            out.text(&e.render().to_string());
+            return finish(&out);
+        }
         Err(e) => {
-            eprintln!("episervo: {e}");
+            let _ = e.print();
+            return std::process::ExitCode::from(e.exit_code().clamp(1, 255) as u8);
+        }
+    };
+    let result = match cli.command {
+        Command::Info(args) => cli::info::run(args, &mut out),
+        Command::Match(args) => cli::matching::run(args, &mut out),
+        Command::Simulate(args) => cli::simulate::run(args, &mut out),
+        Command::Fit(args) => cli::fit::run(args, &mut out),
+        Command::Estimate(args) => cli::estimate::run(args, &mut out),
+    };
+    if let Err(e) = result {
+        cli::output::report(e);
+        return std::process::ExitCode::FAILURE;
+    }
+    finish(&out)
+}
+
+/// Writes what the command printed; a closed pipe ends quietly, any other failure says so.
+fn finish(out: &cli::output::Output) -> std::process::ExitCode {
+    match out.write_to_stdout() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {
+            std::process::ExitCode::from(BROKEN_PIPE_STATUS)
+        }
+        Err(e) => {
+            cli::output::report(format!("cannot write to standard output: {e}"));
             std::process::ExitCode::FAILURE
         }
     }

@@ -91,3 +91,276 @@ fn adapter_name_that_matches_nothing_is_a_typed_error() {
     assert!(stderr.contains("no-such-adapter-xyz"), "{stderr}");
     assert!(!stderr.contains("panicked"), "{stderr}");
 }
+
+// ---- issue 11: standard output, output files, inputs, environment ----
+
+fn data(name: &str) -> std::path::PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("data")
+        .join(name)
+}
+
+fn scratch(name: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("episervo-cli11-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+/// A small correspondence file `fit` can work on.
+fn correspondence_file(dir: &std::path::Path) -> std::path::PathBuf {
+    let current: Vec<[f64; 2]> = (0..40)
+        .map(|i| [(i * 37 % 101) as f64 * 6.0, (i * 53 % 97) as f64 * 4.0])
+        .collect();
+    let desired: Vec<[f64; 2]> = current
+        .iter()
+        .map(|p| [p[0] + 12.0 + 0.01 * p[1], p[1] - 3.0])
+        .collect();
+    let path = dir.join("pairs.json");
+    let doc = serde_json::json!({"current": current, "desired": desired});
+    std::fs::write(&path, doc.to_string()).unwrap();
+    path
+}
+
+/// The arguments of one cheap run of every subcommand.
+fn every_subcommand(dir: &std::path::Path) -> Vec<Vec<String>> {
+    let (left, right) = (data("books_left.jpg"), data("books_right.jpg"));
+    let images = [left.to_str().unwrap(), right.to_str().unwrap()];
+    let fit = correspondence_file(dir);
+    let strings = |v: &[&str]| v.iter().map(|s| s.to_string()).collect::<Vec<_>>();
+    vec![
+        strings(&["info"]),
+        strings(&["info", "--json"]),
+        strings(&["match", images[0], images[1], "--backend", "cpu", "--json"]),
+        strings(&["match", images[0], images[1], "--backend", "cpu"]),
+        strings(&[
+            "estimate",
+            images[0],
+            images[1],
+            "--backend",
+            "cpu",
+            "--json",
+        ]),
+        strings(&["fit", fit.to_str().unwrap(), "--json"]),
+        strings(&["fit", fit.to_str().unwrap()]),
+        strings(&["simulate", "binocular-eye-to-hand"]),
+        strings(&["--help"]),
+        strings(&["--version"]),
+    ]
+}
+
+/// True when `info` finds an adapter here (the GPU-touching runs are then expected to print).
+fn adapter_present() -> bool {
+    episervo(&["info"]).status.success()
+}
+
+#[test]
+fn every_subcommand_with_a_closed_or_full_stdout_exits_cleanly() {
+    let dir = scratch("stdout");
+    let gpu = adapter_present();
+    for args in every_subcommand(&dir) {
+        if args[0] == "info" && !gpu {
+            continue;
+        }
+        // A pipe whose reading end is already closed: every write is EPIPE.
+        let (reader, writer) = std::io::pipe().unwrap();
+        drop(reader);
+        let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+            .args(&args)
+            .stdout(writer)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert_eq!(out.status.code(), Some(141), "{args:?}: {stderr}");
+        assert!(
+            stderr.is_empty(),
+            "{args:?}: a closed pipe is quiet: {stderr}"
+        );
+
+        // A full disk: a message and a failure status.
+        if args[0].starts_with("--") {
+            continue; // clap prints help and version itself
+        }
+        let full = std::fs::OpenOptions::new()
+            .write(true)
+            .open("/dev/full")
+            .unwrap();
+        let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+            .args(&args)
+            .stdout(full)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        assert_eq!(out.status.code(), Some(1), "{args:?}: {stderr}");
+        assert!(
+            stderr.contains("cannot write to standard output"),
+            "{args:?}: {stderr}"
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn match_json_takes_a_path_that_is_not_utf8() {
+    use std::os::unix::ffi::OsStrExt;
+    let dir = scratch("utf8");
+    let odd = dir.join(std::ffi::OsStr::from_bytes(b"books_\xff\xfe.jpg"));
+    std::fs::copy(data("books_left.jpg"), &odd).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+        .arg("match")
+        .arg(&odd)
+        .arg(data("books_right.jpg"))
+        .args(["--backend", "cpu", "--json"])
+        .output()
+        .unwrap();
+    let v = json(&out);
+    let current = v["current"].as_str().unwrap();
+    assert!(
+        current.contains("books_") && current.contains('\u{FFFD}'),
+        "{current}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn overlay_paths_are_checked_before_the_work_and_written_whole() {
+    let dir = scratch("overlay");
+    let left = dir.join("left.jpg");
+    std::fs::copy(data("books_left.jpg"), &left).unwrap();
+    let right = data("books_right.jpg");
+    let original = std::fs::read(&left).unwrap();
+    let run = |overlay: &std::path::Path, env: Option<(&str, &str)>| {
+        let mut cmd = Command::new(env!("CARGO_BIN_EXE_episervo"));
+        cmd.arg("match")
+            .arg(&left)
+            .arg(&right)
+            .arg("--overlay")
+            .arg(overlay);
+        if let Some((k, v)) = env {
+            cmd.env(k, v);
+        }
+        cmd.output().unwrap()
+    };
+    // An input as the output: refused, the input untouched (also through another spelling).
+    for same in [left.clone(), dir.join(".").join("left.jpg")] {
+        let out = run(&same, None);
+        assert!(!out.status.success());
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(stderr.contains("is the input"), "{stderr}");
+        assert_eq!(std::fs::read(&left).unwrap(), original);
+    }
+    // An unwritable folder fails before the front end is built: the broken WGPU_BACKEND that
+    // building it would report is never reached.
+    let out = run(
+        &dir.join("no/such/folder/out.png"),
+        Some(("WGPU_BACKEND", "garbage")),
+    );
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("cannot write") && !stderr.contains("WGPU_BACKEND"),
+        "{stderr}"
+    );
+    let out = run(&dir.join("out.bmpx"), None);
+    assert!(String::from_utf8_lossy(&out.stderr).contains(".png"));
+    // Written whole, no temporary file left beside it.
+    let good = dir.join("out.png");
+    let out = run(&good, None);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(image::open(&good).unwrap().width() > 0);
+    let names: Vec<String> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(names.len(), 2, "{names:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn truncated_jpeg_and_device_paths_are_refused() {
+    let dir = scratch("inputs");
+    let bytes = std::fs::read(data("books_left.jpg")).unwrap();
+    let cut = dir.join("cut.jpg");
+    std::fs::write(&cut, &bytes[..bytes.len() / 2]).unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+        .arg("match")
+        .arg(&cut)
+        .arg(data("books_right.jpg"))
+        .args(["--backend", "cpu"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("cut.jpg") && stderr.contains("truncated"),
+        "{stderr}"
+    );
+    let out = episervo(&["match", "/dev/zero", "/dev/zero", "--backend", "cpu"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("/dev/zero") && stderr.contains("MiB"),
+        "{stderr}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn environment_mistakes_name_the_variable_in_every_command() {
+    for args in [
+        &["info"][..],
+        &["match", "--max-features", "100"][..],
+        &["match", "--backend", "gpu", "--max-features", "100"][..],
+    ] {
+        let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+            .args(args)
+            .env("WGPU_BACKEND", "garbage")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?}");
+        assert!(
+            stderr.contains("WGPU_BACKEND") && stderr.contains("garbage"),
+            "{args:?}: {stderr}"
+        );
+        assert!(!stderr.contains("install"), "{args:?}: {stderr}");
+    }
+    // `auto` (match's default) reports a missing adapter name as `info` does, not a CPU run.
+    if adapter_present() {
+        let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+            .args(["match", "--max-features", "100"])
+            .env("WGPU_ADAPTER_NAME", "no-such-adapter-xyz")
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success());
+        assert!(stderr.contains("no-such-adapter-xyz"), "{stderr}");
+    }
+    // `--max-features` states the range it accepts.
+    let out = episervo(&["match", "--max-features", "-1"]);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(stderr.contains("1..=65536"), "{stderr}");
+}
+
+#[test]
+fn without_a_runtime_dir_only_episervos_messages_reach_the_user() {
+    let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+        .args(["match", "--backend", "gpu", "--max-features", "100"])
+        .env_remove("XDG_RUNTIME_DIR")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("XDG_RUNTIME_DIR"), "{stderr}");
+    // And the built-in pair is embedded: it names itself so, not a path into the source tree.
+    if out.status.success() {
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.starts_with("built-in motorcycle_left.png"), "{text}");
+    }
+}

@@ -145,3 +145,194 @@ fn exactly_eight_clean_points_work() {
     let fit = estimate_fundamental(&c, &d, &cfg).unwrap();
     assert!(fit.num_inliers >= 8, "{}", fit.num_inliers);
 }
+
+/// Property tests (issue 11): the estimators' entry points and the CLI's correspondence reader
+/// on random and adversarial input. A panic fails the property; so does a model with a
+/// non-finite entry. Every case must end in a result or a typed error.
+mod properties {
+    use episervo::geometry::report::parse_correspondences;
+    use episervo::geometry::{estimate, CpuScorer, ModelKind, RansacConfig};
+    use episervo::Error;
+    use proptest::prelude::*;
+
+    /// One coordinate: mostly ordinary pixels, often a value that breaks naive arithmetic.
+    fn coordinate() -> impl Strategy<Value = f64> {
+        prop_oneof![
+            6 => -2000.0..2000.0f64,
+            1 => Just(f64::NAN),
+            1 => Just(f64::INFINITY),
+            1 => Just(f64::NEG_INFINITY),
+            1 => Just(1.0e300),
+            1 => Just(-1.0e300),
+            1 => Just(f64::MAX),
+            1 => Just(f64::MIN_POSITIVE),
+            1 => Just(0.0),
+            1 => -1.0e12..1.0e12f64,
+        ]
+    }
+
+    /// Correspondence sets of the shapes that trip estimators up.
+    fn correspondences() -> impl Strategy<Value = (Vec<[f64; 2]>, Vec<[f64; 2]>)> {
+        let point = || [coordinate(), coordinate()];
+        let ordinary = || [-500.0..500.0f64, -500.0..500.0f64];
+        prop_oneof![
+            // Anything, of any length, lengths may differ.
+            (
+                prop::collection::vec(point(), 0..40),
+                prop::collection::vec(point(), 0..40)
+            ),
+            // Equal lengths with adversarial values sprinkled in.
+            prop::collection::vec((point(), point()), 0..60)
+                .prop_map(|pairs| pairs.into_iter().unzip()),
+            // Duplicated: one correspondence repeated, perhaps with a few others.
+            (
+                ordinary(),
+                ordinary(),
+                1..40usize,
+                prop::collection::vec((ordinary(), ordinary()), 0..4)
+            )
+                .prop_map(|(c, d, n, extra)| {
+                    let (mut cs, mut ds): (Vec<_>, Vec<_>) = (vec![c; n], vec![d; n]);
+                    for (c, d) in extra {
+                        cs.push(c);
+                        ds.push(d);
+                    }
+                    (cs, ds)
+                }),
+            // Collinear in both images (or in one).
+            (
+                prop::collection::vec(-500.0..500.0f64, 0..60),
+                -5.0..5.0f64,
+                -300.0..300.0f64,
+                any::<bool>()
+            )
+                .prop_map(|(ts, slope, offset, both)| {
+                    let c: Vec<_> = ts.iter().map(|&t| [t, slope * t + offset]).collect();
+                    let d: Vec<_> = ts
+                        .iter()
+                        .enumerate()
+                        .map(|(i, &t)| {
+                            if both {
+                                [t + 3.0, slope * t - offset]
+                            } else {
+                                [t, (i * 37 % 101) as f64]
+                            }
+                        })
+                        .collect();
+                    (c, d)
+                }),
+            // Planar: desired = H · current for a random H (pure translation included).
+            (
+                prop::collection::vec(ordinary(), 0..60),
+                prop::array::uniform8(-1.0..1.0f64)
+            )
+                .prop_map(|(c, h)| {
+                    let d = c
+                        .iter()
+                        .map(|p| {
+                            let w = 1.0 + 1e-4 * (h[6] * p[0] + h[7] * p[1]);
+                            [
+                                (p[0] + 0.2 * h[0] * p[1] + 100.0 * h[2]) / w,
+                                (0.1 * h[3] * p[0] + p[1] + 100.0 * h[5]) / w,
+                            ]
+                        })
+                        .collect();
+                    (c, d)
+                }),
+        ]
+    }
+
+    fn config(seed: u64) -> RansacConfig {
+        let mut cfg = RansacConfig::default();
+        cfg.seed = seed;
+        // Keeps hopeless inputs from running the full default budget in a debug build.
+        cfg.max_iterations = 200;
+        cfg
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 256, failure_persistence: None, ..ProptestConfig::default() })]
+
+        #[test]
+        fn estimators_give_a_finite_model_or_a_typed_error(
+            (current, desired) in correspondences(),
+            homography in any::<bool>(),
+            seed in any::<u64>(),
+        ) {
+            let kind = if homography { ModelKind::Homography } else { ModelKind::Fundamental };
+            match estimate(kind, &current, &desired, &config(seed), &mut CpuScorer::new()) {
+                Ok(fit) => {
+                    prop_assert!(fit.matrix.iter().all(|v| v.is_finite()), "{:?}", fit.matrix);
+                    prop_assert_eq!(fit.inliers.len(), current.len());
+                    for e in [fit.epipole_current, fit.epipole_desired].into_iter().flatten() {
+                        prop_assert!(e.iter().all(|v| v.is_finite()), "{e:?}");
+                    }
+                }
+                Err(Error::Degenerate(_) | Error::TooFewCorrespondences { .. } | Error::InvalidInput(_)) => {}
+                Err(e) => prop_assert!(false, "unexpected error kind: {e}"),
+            }
+        }
+
+        #[test]
+        fn settings_out_of_range_are_refused_not_obeyed(
+            threshold in prop_oneof![Just(f64::NAN), Just(-1.0), Just(0.0), Just(f64::INFINITY), 0.1..10.0f64],
+            confidence in prop_oneof![Just(f64::NAN), Just(0.0), Just(1.0), Just(1.5), Just(-0.1), 0.5..0.999f64],
+            seed in any::<u64>(),
+        ) {
+            let c: Vec<[f64; 2]> = (0..20).map(|i| [(i * 31 % 97) as f64, (i * 17 % 89) as f64]).collect();
+            let d: Vec<[f64; 2]> = c.iter().map(|p| [p[0] + 5.0, p[1] - 0.01 * p[0]]).collect();
+            let mut cfg = config(seed);
+            cfg.threshold_px = threshold;
+            cfg.confidence = confidence;
+            let valid = threshold.is_finite() && threshold > 0.0 && confidence > 0.0 && confidence < 1.0;
+            let result = estimate(ModelKind::Fundamental, &c, &d, &cfg, &mut CpuScorer::new());
+            if !valid {
+                prop_assert!(matches!(result, Err(Error::InvalidConfig(_))), "{:?}", result.err());
+            }
+        }
+
+        #[test]
+        fn the_correspondence_reader_never_panics_on_any_text(text in "\\PC{0,200}") {
+            let _ = parse_correspondences(&text);
+        }
+
+        #[test]
+        fn the_correspondence_reader_on_json_shaped_text(
+            current in prop::collection::vec(prop::collection::vec(json_number(), 0..4), 0..12),
+            desired in prop::collection::vec(prop::collection::vec(json_number(), 0..4), 0..12),
+            extra in prop_oneof![Just(""), Just(", \"x\": 1"), Just(", \"current\": []"), Just("]"), Just("}")],
+        ) {
+            let row = |r: &Vec<String>| format!("[{}]", r.join(", "));
+            let text = format!(
+                "{{\"current\": [{}], \"desired\": [{}]{extra}}}",
+                current.iter().map(row).collect::<Vec<_>>().join(", "),
+                desired.iter().map(row).collect::<Vec<_>>().join(", "),
+            );
+            if let Ok(file) = parse_correspondences(&text) {
+                // What parses is pairs of numbers; what the estimator makes of them is typed.
+                let _ = estimate(
+                    ModelKind::Fundamental,
+                    &file.current,
+                    &file.desired,
+                    &config(1),
+                    &mut CpuScorer::new(),
+                );
+            }
+        }
+    }
+
+    /// Numbers as JSON text, including ones no f64 holds and tokens JSON does not allow.
+    fn json_number() -> impl Strategy<Value = String> {
+        prop_oneof![
+            4 => (-1.0e4..1.0e4f64).prop_map(|v| v.to_string()),
+            1 => Just("1e400".to_string()),
+            1 => Just("-1e400".to_string()),
+            1 => Just("NaN".to_string()),
+            1 => Just("Infinity".to_string()),
+            1 => Just("null".to_string()),
+            1 => Just("\"3\"".to_string()),
+            1 => Just("1e-400".to_string()),
+            1 => Just("123456789012345678901234567890".to_string()),
+        ]
+    }
+}

@@ -108,3 +108,19 @@ fn malformed_and_missing_files_fail_with_the_file_named() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("too few correspondences"));
 }
+
+/// Issue 11: reading is capped, so a device that never ends fails with a message instead of
+/// filling memory.
+#[test]
+fn an_endless_input_is_refused_with_the_limit() {
+    let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+        .args(["fit", "/dev/zero"])
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("/dev/zero") && stderr.contains("256 MiB"),
+        "{stderr}"
+    );
+}

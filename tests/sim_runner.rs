@@ -85,6 +85,16 @@ fn unknown_scenario_and_bad_start_are_clear_errors() {
 #[test]
 fn cli_writes_summary_steps_and_plots() {
     let dir = std::env::temp_dir().join(format!("episervo-sim-cli-{}", std::process::id()));
+    // A folder reused from another scenario's run (issue 11): its plot goes, the user's file
+    // stays.
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(
+        dir.join(".episervo-outputs"),
+        "posterior.png\nsummary.json\n",
+    )
+    .unwrap();
+    std::fs::write(dir.join("posterior.png"), "stale").unwrap();
+    std::fs::write(dir.join("notes.txt"), "mine").unwrap();
     let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
         .args(["simulate", "landmark-fov", "--json", "--seed", "2", "--out"])
         .arg(&dir)
@@ -115,6 +125,45 @@ fn cli_writes_summary_steps_and_plots() {
     let on_disk: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
     assert_eq!(on_disk, summary);
+    assert!(
+        !dir.join("posterior.png").exists(),
+        "stale plot of another scenario"
+    );
+    assert_eq!(
+        std::fs::read_to_string(dir.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    let manifest = std::fs::read_to_string(dir.join(".episervo-outputs")).unwrap();
+    assert!(
+        manifest.contains("steps.csv") && !manifest.contains("posterior"),
+        "{manifest}"
+    );
+    let hidden: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.') && n != ".episervo-outputs")
+        .collect();
+    assert!(hidden.is_empty(), "temporary files left: {hidden:?}");
+
+    // An output folder that cannot be made fails first, before the run would fail on its start.
+    let blocked = dir.join("notes.txt").join("out");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
+        .args([
+            "simulate",
+            "binocular-eye-to-hand",
+            "--start",
+            "9,9,9",
+            "--out",
+        ])
+        .arg(&blocked)
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        stderr.contains("cannot write") && stderr.contains("notes.txt"),
+        "{stderr}"
+    );
     std::fs::remove_dir_all(&dir).ok();
 
     let bad = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
@@ -129,4 +178,103 @@ fn cli_writes_summary_steps_and_plots() {
         .unwrap();
     assert!(!bad_start.status.success());
     assert!(String::from_utf8_lossy(&bad_start.stderr).contains("x,z,heading"));
+}
+
+/// Issue 11: every `simulate` option is checked, and one a scenario does not use is refused
+/// by name, before any work (each case here fails in milliseconds).
+#[test]
+fn simulate_options_are_validated_or_refused_for_each_scenario() {
+    let cases: &[(&[&str], &[&str])] = &[
+        (
+            &["teleport"],
+            &[
+                "nonholonomic-epipole",
+                "auto-epipolar",
+                "landmark-fov",
+                "binocular-eye-to-hand",
+                "epipolar-line-search",
+            ],
+        ),
+        (&["epipolar-line-search", "--noise", "NaN"], &["--noise"]),
+        (&["epipolar-line-search", "--noise", "-1"], &["--noise"]),
+        (&["epipolar-line-search", "--noise", "inf"], &["--noise"]),
+        (&["binocular-eye-to-hand", "--noise", "inf"], &["--noise"]),
+        (&["auto-epipolar", "--noise", "NaN"], &["--noise"]),
+        (
+            &["auto-epipolar", "--outliers", "-0.1"],
+            &["--outliers", "[0, 1)"],
+        ),
+        (&["auto-epipolar", "--outliers", "NaN"], &["--outliers"]),
+        (
+            &["epipolar-line-search", "--outliers", "NaN"],
+            &["--outliers"],
+        ),
+        (
+            &["epipolar-line-search", "--outliers", "1"],
+            &["--outliers"],
+        ),
+        (
+            &["binocular-eye-to-hand", "--outliers", "0.1"],
+            &["--outliers", "does not apply"],
+        ),
+        (
+            &["binocular-eye-to-hand", "--focal-scale", "0"],
+            &["--focal-scale", "> 0"],
+        ),
+        (
+            &["nonholonomic-epipole", "--focal-scale", "-1"],
+            &["--focal-scale"],
+        ),
+        (
+            &["auto-epipolar", "--focal-scale", "0.8"],
+            &["--focal-scale", "does not apply"],
+        ),
+        (
+            &["epipolar-line-search", "--focal-scale", "0.8"],
+            &["--focal-scale", "does not apply"],
+        ),
+        (
+            &["landmark-fov", "--approximate-model"],
+            &["--approximate-model", "does not apply"],
+        ),
+        (
+            &["auto-epipolar", "--object-speed", "0.1"],
+            &["--object-speed", "does not apply"],
+        ),
+        (
+            &["epipolar-line-search", "--object-speed", "NaN"],
+            &["--object-speed"],
+        ),
+        (
+            &["epipolar-line-search", "--start", "0,0,0"],
+            &["--start", "does not apply"],
+        ),
+        (
+            &[
+                "auto-epipolar",
+                "--sensing",
+                "pixels",
+                "--picture-every",
+                "2",
+            ],
+            &["--out"],
+        ),
+        (
+            &["auto-epipolar", "--sensing", "pixels", "--outliers", "0.1"],
+            &["--outliers"],
+        ),
+    ];
+    for (args, expected) in cases {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
+            .arg("simulate")
+            .args(*args)
+            .output()
+            .unwrap();
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(!stderr.contains("panicked"), "{args:?}: {stderr}");
+        for word in *expected {
+            assert!(stderr.contains(word), "{args:?}: {stderr:?} lacks {word:?}");
+        }
+    }
 }

@@ -8,7 +8,6 @@ use episervo::geometry::distances::{epipolar_line_current, epipolar_line_desired
 use episervo::geometry::report::{two_view_json, two_view_text};
 use episervo::geometry::{estimate, CpuScorer, HypothesisScorer, ModelKind};
 use episervo::gpu::GpuContext;
-use episervo::imageio::load_gray;
 use episervo::overlay::{palette, SideBySide};
 use episervo::vision::frontend::{Backend, Frontend};
 use episervo::vision::scorer_gpu::GpuScorer;
@@ -16,7 +15,9 @@ use episervo::vision::FrontendConfig;
 use episervo::{Error, Result};
 
 use super::fit::{ransac_config, ModelArg};
-use super::matching::frame_paths;
+use super::frames::load_pair;
+use super::matching::reserve_overlay;
+use super::output::Output;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ScorerArg {
@@ -26,9 +27,9 @@ pub enum ScorerArg {
 
 #[derive(clap::Args)]
 pub struct EstimateArgs {
-    /// Current image (default: the bundled motorcycle left view).
+    /// Current image (default: the built-in motorcycle left view).
     current: Option<PathBuf>,
-    /// Desired (goal) image (default: the bundled motorcycle right view).
+    /// Desired (goal) image (default: the built-in motorcycle right view).
     desired: Option<PathBuf>,
     #[arg(long)]
     json: bool,
@@ -47,21 +48,27 @@ pub struct EstimateArgs {
     confidence: f64,
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    #[arg(long, default_value_t = FrontendConfig::default().max_features)]
+    /// Most features kept per image (1 to 65536).
+    #[arg(long, default_value_t = FrontendConfig::default().max_features,
+          value_parser = clap::value_parser!(u32).range(1..=65536), allow_negative_numbers = true)]
     max_features: u32,
     /// Write both images side by side with epipolar lines of a sample of inliers.
     #[arg(long)]
     overlay: Option<PathBuf>,
 }
 
-pub fn run(args: EstimateArgs) -> Result<()> {
-    let (current_path, desired_path) = frame_paths(args.current, args.desired)?;
-    let current = load_gray(&current_path)?;
-    let desired = load_gray(&desired_path)?;
+pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
+    let (current_frame, desired_frame) = load_pair(args.current, args.desired)?;
+    let overlay = args
+        .overlay
+        .as_deref()
+        .map(|path| reserve_overlay(path, &[&current_frame, &desired_frame]))
+        .transpose()?;
+    let (current, desired) = (&current_frame.image, &desired_frame.image);
     let mut config = FrontendConfig::default();
     config.max_features = args.max_features;
     let mut frontend = Frontend::new(config, args.backend)?;
-    let matched = frontend.match_pair(&current, &desired)?;
+    let matched = frontend.match_pair(current, desired)?;
     let points_current: Vec<[f64; 2]> = matched.matches.iter().map(|m| m.current).collect();
     let points_desired: Vec<[f64; 2]> = matched.matches.iter().map(|m| m.desired).collect();
     let ransac = ransac_config(args.threshold, args.confidence, args.seed);
@@ -83,8 +90,8 @@ pub fn run(args: EstimateArgs) -> Result<()> {
         &ransac,
         scorer.as_mut(),
     )?;
-    if let Some(path) = &args.overlay {
-        let mut canvas = SideBySide::new(&current, &desired);
+    if let Some(pending) = overlay {
+        let mut canvas = SideBySide::new(current, desired);
         let inliers: Vec<usize> = (0..fit.inliers.len()).filter(|&i| fit.inliers[i]).collect();
         let step = (inliers.len() / 24).max(1);
         for (k, &i) in inliers.iter().step_by(step).enumerate() {
@@ -110,28 +117,29 @@ pub fn run(args: EstimateArgs) -> Result<()> {
             }
             canvas.draw_match(c, d, colour);
         }
-        canvas.save(path)?;
+        let bytes = canvas.encode(pending.path())?;
+        pending.commit(&bytes)?;
     }
     if args.json {
-        let mut out = two_view_json(&fit);
-        out["backend"] = serde_json::json!(matched.backend);
-        out["adapter"] = serde_json::json!(matched.adapter);
-        out["num_matches"] = serde_json::json!(matched.matches.len());
-        out["keypoints"] = serde_json::json!({
+        let mut json = two_view_json(&fit);
+        json["backend"] = serde_json::json!(matched.backend);
+        json["adapter"] = serde_json::json!(matched.adapter);
+        json["num_matches"] = serde_json::json!(matched.matches.len());
+        json["keypoints"] = serde_json::json!({
             "current": matched.keypoints_current,
             "desired": matched.keypoints_desired,
         });
-        out["frontend_timings_ms"] = matched
+        json["frontend_timings_ms"] = matched
             .timings_ms
             .iter()
             .map(|t| (t.stage.to_string(), serde_json::json!(t.ms)))
             .collect::<serde_json::Map<_, _>>()
             .into();
         let text =
-            serde_json::to_string_pretty(&out).map_err(|e| Error::InvalidInput(e.to_string()))?;
-        println!("{text}");
+            serde_json::to_string_pretty(&json).map_err(|e| Error::InvalidInput(e.to_string()))?;
+        out.line(text);
     } else {
-        println!(
+        out.line(format_args!(
             "{} matches ({} backend{}), then:",
             matched.matches.len(),
             matched.backend,
@@ -140,8 +148,8 @@ pub fn run(args: EstimateArgs) -> Result<()> {
                 .as_deref()
                 .map(|a| format!(", {a}"))
                 .unwrap_or_default()
-        );
-        print!("{}", two_view_text(&fit));
+        ));
+        out.text(&two_view_text(&fit));
     }
     Ok(())
 }

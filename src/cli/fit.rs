@@ -1,10 +1,15 @@
 //! `episervo fit CORRESPONDENCES.json`: two-view estimation alone, on given pixel pairs.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use episervo::geometry::report::{read_correspondences, two_view_json, two_view_text};
+use episervo::geometry::report::{
+    parse_correspondences, two_view_json, two_view_text, CorrespondenceFile,
+};
 use episervo::geometry::{estimate, CpuScorer, ModelKind, RansacConfig};
+use episervo::imageio::{read_capped, MAX_INPUT_BYTES};
 use episervo::{Error, Result};
+
+use super::output::Output;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
 pub enum ModelArg {
@@ -46,6 +51,20 @@ impl From<ModelArg> for ModelKind {
     }
 }
 
+/// The correspondence file, read with a cap on its size (a device path or a runaway file fails
+/// with a message instead of filling memory).
+fn read_correspondence_file(path: &Path) -> Result<CorrespondenceFile> {
+    let bytes = read_capped(path, MAX_INPUT_BYTES)?;
+    let text = std::str::from_utf8(&bytes).map_err(|e| Error::Json {
+        path: path.to_path_buf(),
+        message: format!("not UTF-8 text: {e}"),
+    })?;
+    parse_correspondences(text).map_err(|message| Error::Json {
+        path: path.to_path_buf(),
+        message,
+    })
+}
+
 /// RANSAC settings from the options `fit` and `estimate` share; the rest stay at defaults.
 pub fn ransac_config(threshold_px: f64, confidence: f64, seed: u64) -> RansacConfig {
     let mut config = RansacConfig::default();
@@ -55,8 +74,8 @@ pub fn ransac_config(threshold_px: f64, confidence: f64, seed: u64) -> RansacCon
     config
 }
 
-pub fn run(args: FitArgs) -> Result<()> {
-    let data = read_correspondences(&args.correspondences)?;
+pub fn run(args: FitArgs, out: &mut Output) -> Result<()> {
+    let data = read_correspondence_file(&args.correspondences)?;
     let config = ransac_config(args.threshold, args.confidence, args.seed);
     let kind = ModelKind::from(args.model);
     let mut fit = estimate(
@@ -81,9 +100,9 @@ pub fn run(args: FitArgs) -> Result<()> {
     if args.json {
         let text = serde_json::to_string_pretty(&two_view_json(&fit))
             .map_err(|e| Error::InvalidInput(e.to_string()))?;
-        println!("{text}");
+        out.line(format_args!("{text}"));
     } else {
-        print!("{}", two_view_text(&fit));
+        out.text(&two_view_text(&fit));
     }
     Ok(())
 }

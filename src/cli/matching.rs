@@ -1,64 +1,56 @@
 //! `episervo match`: features and matches of a frame pair, as JSON or text, with an overlay.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
-use episervo::benchdata::bundled;
-use episervo::imageio::load_gray;
-use episervo::overlay::{palette, SideBySide};
+use episervo::overlay::{overlay_format, palette, SideBySide};
+use episervo::sim::outputs::PendingFile;
 use episervo::vision::frontend::{Backend, Frontend};
 use episervo::vision::FrontendConfig;
-use episervo::{Error, Result};
+use episervo::Result;
+
+use super::frames::{input_paths, load_pair, Frame};
+use super::output::Output;
 
 #[derive(clap::Args)]
 pub struct MatchArgs {
-    /// Current image (default: the bundled motorcycle left view).
+    /// Current image (default: the built-in motorcycle left view).
     current: Option<PathBuf>,
-    /// Desired (goal) image (default: the bundled motorcycle right view).
+    /// Desired (goal) image (default: the built-in motorcycle right view).
     desired: Option<PathBuf>,
     /// Print JSON: backend, adapter, keypoint counts, matches, timings.
     #[arg(long)]
     json: bool,
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
-    /// Most features kept per image.
-    #[arg(long, default_value_t = FrontendConfig::default().max_features)]
+    /// Most features kept per image (1 to 65536).
+    #[arg(long, default_value_t = FrontendConfig::default().max_features,
+          value_parser = clap::value_parser!(u32).range(1..=65536), allow_negative_numbers = true)]
     max_features: u32,
     /// Write both images side by side with the matches drawn.
     #[arg(long)]
     overlay: Option<PathBuf>,
 }
 
-/// The two frames a command works on: given paths, or the bundled default pair.
-pub fn frame_paths(
-    current: Option<PathBuf>,
-    desired: Option<PathBuf>,
-) -> Result<(PathBuf, PathBuf)> {
-    match (current, desired) {
-        (Some(c), Some(d)) => Ok((c, d)),
-        (None, None) => Ok((
-            bundled("motorcycle_left.png"),
-            bundled("motorcycle_right.png"),
-        )),
-        _ => Err(Error::InvalidInput(
-            "give both CURRENT and DESIRED images, or neither for the bundled pair".into(),
-        )),
-    }
-}
-
-pub fn run(args: MatchArgs) -> Result<()> {
-    let (current_path, desired_path) = frame_paths(args.current, args.desired)?;
-    let current = load_gray(&current_path)?;
-    let desired = load_gray(&desired_path)?;
+pub fn run(args: MatchArgs, out: &mut Output) -> Result<()> {
+    let (current, desired) = load_pair(args.current, args.desired)?;
+    // Checked before the work: a path that is an input, an unknown format, a folder that
+    // cannot be written.
+    let overlay = args
+        .overlay
+        .as_deref()
+        .map(|path| reserve_overlay(path, &[&current, &desired]))
+        .transpose()?;
     let mut config = FrontendConfig::default();
     config.max_features = args.max_features;
     let mut frontend = Frontend::new(config, args.backend)?;
-    let result = frontend.match_pair(&current, &desired)?;
-    if let Some(path) = &args.overlay {
-        let mut canvas = SideBySide::new(&current, &desired);
+    let result = frontend.match_pair(&current.image, &desired.image)?;
+    if let Some(pending) = overlay {
+        let mut canvas = SideBySide::new(&current.image, &desired.image);
         for (i, m) in result.matches.iter().enumerate() {
             canvas.draw_match(m.current, m.desired, palette(i));
         }
-        canvas.save(path)?;
+        let bytes = canvas.encode(pending.path())?;
+        pending.commit(&bytes)?;
     }
     if args.json {
         let timings: serde_json::Map<String, serde_json::Value> = result
@@ -66,9 +58,9 @@ pub fn run(args: MatchArgs) -> Result<()> {
             .iter()
             .map(|t| (t.stage.to_string(), serde_json::json!(t.ms)))
             .collect();
-        let out = serde_json::json!({
-            "current": current_path,
-            "desired": desired_path,
+        let json = serde_json::json!({
+            "current": current.label,
+            "desired": desired.label,
             "backend": result.backend,
             "adapter": result.adapter,
             "keypoints": {"current": result.keypoints_current, "desired": result.keypoints_desired},
@@ -76,27 +68,34 @@ pub fn run(args: MatchArgs) -> Result<()> {
             "matches": result.matches,
             "timings_ms": timings,
         });
-        println!("{out}");
+        out.line(json);
     } else {
-        println!("{} ↔ {}", current_path.display(), desired_path.display());
-        println!(
+        out.line(format_args!("{} ↔ {}", current.label, desired.label));
+        out.line(format_args!(
             "backend {} ({}), keypoints {} / {}, matches {}",
             result.backend,
             result.adapter.as_deref().unwrap_or("no GPU kernels"),
             result.keypoints_current,
             result.keypoints_desired,
             result.matches.len()
-        );
+        ));
         let total: f64 = result.timings_ms.iter().map(|t| t.ms).sum();
         let stages: Vec<String> = result
             .timings_ms
             .iter()
             .map(|t| format!("{} {:.2}", t.stage, t.ms))
             .collect();
-        println!("time {total:.2} ms ({})", stages.join(", "));
+        out.line(format_args!("time {total:.2} ms ({})", stages.join(", ")));
         if let Some(path) = &args.overlay {
-            println!("overlay written to {}", path.display());
+            out.line(format_args!("overlay written to {}", path.display()));
         }
     }
     Ok(())
+}
+
+/// An overlay output, reserved before the work: its format known from the extension, not one
+/// of the input frames, its folder writable.
+pub fn reserve_overlay(path: &Path, frames: &[&Frame]) -> Result<PendingFile> {
+    overlay_format(path)?;
+    PendingFile::create_unless_input(path, &input_paths(frames))
 }

@@ -2,6 +2,9 @@
 
 pub mod estimate;
 pub mod fit;
+pub mod frames;
 pub mod info;
 pub mod matching;
+pub mod output;
+pub mod runtime_dir;
 pub mod simulate;

@@ -2,12 +2,16 @@
 
 use std::path::PathBuf;
 
+use episervo::sim::manip_scenarios::MANIP_SCENARIOS;
+use episervo::sim::outputs::OutputDir;
 use episervo::sim::pixel_loop::ActuationNoise;
 use episervo::sim::pixel_scenarios::{self, PixelOptions};
 use episervo::sim::pose::PlanarPose;
 use episervo::sim::scenario::{self, ScenarioOptions, SCENARIOS};
 use episervo::vision::frontend::Backend;
 use episervo::{Error, Result};
+
+use super::output::Output;
 
 #[derive(clap::Args)]
 pub struct SimulateArgs {
@@ -17,7 +21,8 @@ pub struct SimulateArgs {
     /// Print the summary as JSON on stdout.
     #[arg(long)]
     json: bool,
-    /// Write DIR/summary.json, DIR/steps.csv and PNG plots.
+    /// Write DIR/summary.json, DIR/steps.csv and PNG plots (each file whole; files an earlier
+    /// run wrote there and this one does not are removed, other files are left alone).
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Seed of the scene, noise and false matches.
@@ -25,25 +30,28 @@ pub struct SimulateArgs {
     seed: u64,
     /// Gaussian pixel noise (standard deviation, px); default 0.5, or the manipulator
     /// scenario's own (0.05 px detections for binocular, 0.5 px matches for the search).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     noise: Option<f64>,
-    /// Fraction of false correspondences per frame, in [0, 1).
-    #[arg(long, default_value_t = 0.0)]
-    outliers: f64,
+    /// Fraction of false correspondences per frame, in [0, 1) (default 0; not for
+    /// binocular-eye-to-hand, whose marker detections are paired by construction).
+    #[arg(long, allow_negative_numbers = true)]
+    outliers: Option<f64>,
     /// Start pose "x,z,heading": metres and degrees in the goal camera's frame
     /// (binocular-eye-to-hand: end-effector position "x,y,z", metres, world frame).
     #[arg(long, value_name = "X,Z,HEADING", allow_hyphen_values = true)]
     start: Option<String>,
-    /// Scale of the focal length the law is told (1 = calibrated; 0.8 = 20 % short).
-    #[arg(long, default_value_t = 1.0)]
-    focal_scale: f64,
+    /// Scale of the focal length the law is told (1 = calibrated, the default; 0.8 = 20 %
+    /// short): nonholonomic-epipole, landmark-fov and binocular-eye-to-hand.
+    #[arg(long, allow_negative_numbers = true)]
+    focal_scale: Option<f64>,
     /// binocular-eye-to-hand: give the law the approximate camera model (focal lengths off
     /// 10 %, each camera's orientation off 3°, baseline off 5 %).
     #[arg(long)]
     approximate_model: bool,
-    /// epipolar-line-search: speed of the object (m/s) while the line is being centred.
-    #[arg(long, default_value_t = 0.0)]
-    object_speed: f64,
+    /// epipolar-line-search: speed of the object (m/s, ≥ 0; default 0) while the line is
+    /// being centred.
+    #[arg(long, allow_negative_numbers = true)]
+    object_speed: Option<f64>,
     /// What the law sees: `points` (projected scene points, paired by index) or `pixels`
     /// (rendered images only: front end matches, estimated geometry, bounded field of view).
     #[arg(long, value_enum, default_value_t = Sensing::Points)]
@@ -126,7 +134,7 @@ fn check_mode_options(args: &SimulateArgs) -> Result<()> {
                         .into(),
                 ));
             }
-            if args.outliers != 0.0 {
+            if args.outliers.is_some() {
                 return Err(Error::InvalidInput(
                     "--outliers does not apply with --sensing pixels: false matches are \
                      whatever the matcher makes"
@@ -138,8 +146,103 @@ fn check_mode_options(args: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+/// Every scenario option is checked here, before any work: a value out of range is refused,
+/// and so is an option the chosen scenario does not use (rather than ignored).
+fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
+    let name = args.scenario.as_str();
+    if !SCENARIOS.contains(&name) && !MANIP_SCENARIOS.contains(&name) {
+        return Err(Error::InvalidInput(format!(
+            "unknown scenario {name:?}; known scenarios: {}, {}",
+            SCENARIOS.join(", "),
+            MANIP_SCENARIOS.join(", ")
+        )));
+    }
+    let range = |option: &str, value: f64, ok: bool, expected: &str| {
+        if ok {
+            Ok(())
+        } else {
+            Err(Error::InvalidInput(format!(
+                "{option} {value}: expected {expected}"
+            )))
+        }
+    };
+    if let Some(n) = args.noise {
+        range(
+            "--noise",
+            n,
+            n.is_finite() && n >= 0.0,
+            "a finite number of pixels ≥ 0",
+        )?;
+    }
+    if let Some(f) = args.outliers {
+        range(
+            "--outliers",
+            f,
+            (0.0..1.0).contains(&f),
+            "a fraction in [0, 1)",
+        )?;
+    }
+    if let Some(k) = args.focal_scale {
+        range(
+            "--focal-scale",
+            k,
+            k.is_finite() && k > 0.0,
+            "a finite factor > 0",
+        )?;
+    }
+    if let Some(v) = args.object_speed {
+        range(
+            "--object-speed",
+            v,
+            v.is_finite() && v >= 0.0,
+            "a finite speed ≥ 0 (m/s)",
+        )?;
+    }
+    if args.picture_every.is_some() && args.out.is_none() {
+        return Err(Error::InvalidInput(
+            "--picture-every applies only with --out (it thins the pictures written there)".into(),
+        ));
+    }
+    let refuse = |option: &str, why: &str| {
+        Err(Error::InvalidInput(format!(
+            "{option} does not apply to {name}: {why}"
+        )))
+    };
+    let binocular = name == "binocular-eye-to-hand";
+    let search = name == "epipolar-line-search";
+    if binocular && args.outliers.is_some() {
+        return refuse(
+            "--outliers",
+            "its detections are marker centroids, paired by construction (use --noise)",
+        );
+    }
+    if (name == "auto-epipolar" || search) && args.focal_scale.is_some() {
+        return refuse(
+            "--focal-scale",
+            "its law uses no focal length (nonholonomic-epipole, landmark-fov and \
+             binocular-eye-to-hand take one)",
+        );
+    }
+    if !binocular && args.approximate_model {
+        return refuse(
+            "--approximate-model",
+            "only binocular-eye-to-hand has a stereo rig model",
+        );
+    }
+    if !search && args.object_speed.is_some() {
+        return refuse(
+            "--object-speed",
+            "only epipolar-line-search has a moving object",
+        );
+    }
+    if search && args.start.is_some() {
+        return refuse("--start", "the arm's start is seeded (use --seed)");
+    }
+    Ok(())
+}
+
 /// The manipulator scenarios (issue 5) have their own runner and summary.
-fn run_manip(args: &SimulateArgs) -> Result<()> {
+fn run_manip(args: &SimulateArgs, out: &mut Output) -> Result<()> {
     let pixels = match args.sensing {
         Sensing::Points => None,
         Sensing::Pixels => Some(pixel_options(args)?),
@@ -150,20 +253,22 @@ fn run_manip(args: &SimulateArgs) -> Result<()> {
         noise_px: args.noise,
         start: args.start.clone(),
         approximate_model: args.approximate_model,
-        focal_scale: args.focal_scale,
-        object_speed_m_s: args.object_speed,
-        false_match_rate: (args.outliers > 0.0).then_some(args.outliers),
+        focal_scale: args.focal_scale.unwrap_or(1.0),
+        object_speed_m_s: args.object_speed.unwrap_or(0.0),
+        false_match_rate: args.outliers,
         pixels,
     };
+    let staged = args.out.as_deref().map(OutputDir::prepare).transpose()?;
     let result = manip_scenarios::run(&args.scenario, &options)?;
-    if let Some(dir) = &args.out {
-        result.write_outputs(dir)?;
+    if let Some(staged) = staged {
+        result.write_outputs(staged.path())?;
+        staged.commit()?;
     }
     if args.json {
-        println!("{}", result.summary_json()?);
+        out.line(format_args!("{}", result.summary_json()?));
     } else {
         for line in result.summary_text() {
-            println!("{line}");
+            out.line(format_args!("{line}"));
         }
     }
     Ok(())
@@ -185,26 +290,22 @@ fn parse_start(text: &str) -> Result<PlanarPose> {
     }
 }
 
-pub fn run(args: SimulateArgs) -> Result<()> {
+pub fn run(args: SimulateArgs, out: &mut Output) -> Result<()> {
+    check_scenario_options(&args)?;
     check_mode_options(&args)?;
-    let manip = episervo::sim::manip_scenarios::MANIP_SCENARIOS.contains(&args.scenario.as_str());
+    let manip = MANIP_SCENARIOS.contains(&args.scenario.as_str());
     if manip {
-        return run_manip(&args);
-    }
-    if !SCENARIOS.contains(&args.scenario.as_str()) {
-        return Err(Error::InvalidInput(format!(
-            "unknown scenario {:?}; known scenarios: {}",
-            args.scenario,
-            SCENARIOS.join(", ")
-        )));
+        return run_manip(&args, out);
     }
     let options = ScenarioOptions {
         seed: args.seed,
         noise_px: args.noise.unwrap_or(0.5),
-        outlier_fraction: args.outliers,
+        outlier_fraction: args.outliers.unwrap_or(0.0),
         start: args.start.as_deref().map(parse_start).transpose()?,
-        focal_scale: args.focal_scale,
+        focal_scale: args.focal_scale.unwrap_or(1.0),
     };
+    // Created (and so checked writable) before the run, filled and moved into place after it.
+    let staged = args.out.as_deref().map(OutputDir::prepare).transpose()?;
     let result = match args.sensing {
         Sensing::Points => scenario::run(&args.scenario, &options)?,
         Sensing::Pixels => {
@@ -212,8 +313,9 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             pixel_scenarios::run(&args.scenario, &options, &pixel)?
         }
     };
-    if let Some(dir) = &args.out {
-        scenario::write_outputs(&result, dir)?;
+    if let Some(staged) = staged {
+        scenario::write_outputs(&result, staged.path())?;
+        staged.commit()?;
     }
     let s = &result.summary;
     if args.json {
@@ -221,40 +323,43 @@ pub fn run(args: SimulateArgs) -> Result<()> {
             path: PathBuf::from("<stdout>"),
             message: e.to_string(),
         })?;
-        println!("{json}");
+        out.line(format_args!("{json}"));
     } else {
-        println!("scenario:        {}", s.scenario);
-        println!("converged:       {}", s.converged);
-        println!(
+        out.line(format_args!("scenario:        {}", s.scenario));
+        out.line(format_args!("converged:       {}", s.converged));
+        out.line(format_args!(
             "final error:     {:.4} m, {:.3}° (tolerance {:.4} m, {:.2}°)",
             s.final_position_error_m,
             s.final_heading_error_deg,
             s.position_tolerance_m,
             s.heading_tolerance_deg
-        );
-        println!(
+        ));
+        out.line(format_args!(
             "steps:           {} ({:.1} s simulated)",
             s.steps, s.sim_time_s
-        );
-        println!("min margin:      {:.1} px", s.min_image_margin_px);
+        ));
+        out.line(format_args!(
+            "min margin:      {:.1} px",
+            s.min_image_margin_px
+        ));
         if s.sensing == "pixels" {
-            println!(
+            out.line(format_args!(
                 "pixels:          {}×{} on {}, {:.0} matches and {:.0} inliers per step",
                 s.image_size[0],
                 s.image_size[1],
                 s.backend,
                 s.mean_matches,
                 s.mean_inliers.unwrap_or(f64::NAN)
-            );
-            println!(
+            ));
+            out.line(format_args!(
                 "rate:            {:.1} steps per second",
                 s.steps_per_second
-            );
+            ));
         }
         for (phase, d) in &s.phase_durations_s {
-            println!("phase {phase}: {d:.1} s");
+            out.line(format_args!("phase {phase}: {d:.1} s"));
         }
-        println!("stop:            {}", s.stop_reason);
+        out.line(format_args!("stop:            {}", s.stop_reason));
     }
     Ok(())
 }

@@ -57,8 +57,69 @@ fn parse_xyz(text: &str) -> Result<[f64; 3]> {
     }
 }
 
+/// Refuses an option the scenario `name` does not use, and values out of range: a given
+/// option is either used or an error, never silently ignored.
+fn validate(name: &str, o: &ManipOptions) -> Result<()> {
+    let refuse = |option: &str, why: &str| {
+        Err(Error::InvalidInput(format!(
+            "{option} does not apply to {name}: {why}"
+        )))
+    };
+    if let Some(n) = o.noise_px {
+        if !(n.is_finite() && n >= 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "noise must be a finite number of pixels ≥ 0, got {n}"
+            )));
+        }
+    }
+    if let Some(r) = o.false_match_rate {
+        if !(0.0..1.0).contains(&r) {
+            return Err(Error::InvalidInput(format!(
+                "false-match rate must be in [0, 1), got {r}"
+            )));
+        }
+    }
+    // 0 is `Default`'s "not given"; 1 is the calibrated model, the CLI's default.
+    let focal_given = o.focal_scale != 0.0 && o.focal_scale != 1.0;
+    if name == "binocular-eye-to-hand" {
+        if o.false_match_rate.is_some() {
+            return refuse(
+                "--outliers",
+                "its detections are marker centroids, paired by construction (use --noise)",
+            );
+        }
+        if o.object_speed_m_s != 0.0 {
+            return refuse("--object-speed", "its target does not move");
+        }
+    } else {
+        if focal_given {
+            return refuse(
+                "--focal-scale",
+                "this scenario models no focal-length error (binocular-eye-to-hand, \
+                 nonholonomic-epipole and landmark-fov do)",
+            );
+        }
+        if o.approximate_model {
+            return refuse(
+                "--approximate-model",
+                "it has no stereo rig model (binocular-eye-to-hand has)",
+            );
+        }
+        if !(o.object_speed_m_s.is_finite() && o.object_speed_m_s >= 0.0) {
+            return Err(Error::InvalidInput(format!(
+                "object speed must be a finite number of m/s ≥ 0, got {}",
+                o.object_speed_m_s
+            )));
+        }
+    }
+    Ok(())
+}
+
 /// Runs a manipulator scenario by name.
 pub fn run(name: &str, o: &ManipOptions) -> Result<ManipRun> {
+    if MANIP_SCENARIOS.contains(&name) {
+        validate(name, o)?;
+    }
     match name {
         "binocular-eye-to-hand" => {
             let mut model_error = if o.approximate_model {
