@@ -194,6 +194,13 @@ mod tests {
         }
         let err = decode_gray(&jpeg[..jpeg.len() / 2], name).unwrap_err();
         assert!(err.to_string().contains("truncated"), "{err}");
+        // PNG's decoder refuses a file cut inside its pixel data by itself (a cut in the
+        // trailer after them loses nothing).
+        let png = encoded(image::ImageFormat::Png, true);
+        assert_eq!(decode_gray(&png, name).unwrap().dimensions(), (48, 32));
+        for keep in [png.len() * 3 / 4, png.len() / 2, 40] {
+            assert!(decode_gray(&png[..keep], name).is_err(), "{keep} bytes");
+        }
         // Real camera JPEGs (the bundled pair) are whole.
         for file in ["books_left.jpg", "books_right.jpg"] {
             let path = crate::benchdata::bundled(file);

@@ -278,3 +278,51 @@ fn simulate_options_are_validated_or_refused_for_each_scenario() {
         }
     }
 }
+
+/// Issue 11: a run that fails after its output folder was made leaves nothing there, and two
+/// runs into one folder at once each leave whole files (the last rename wins).
+#[test]
+fn failed_and_concurrent_runs_never_leave_partial_files() {
+    let dir = std::env::temp_dir().join(format!("episervo-sim-conc-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let run = |args: &[&str]| {
+        std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
+            .arg("simulate")
+            .args(args)
+            .arg("--out")
+            .arg(&dir)
+            .spawn()
+            .unwrap()
+    };
+    // Fails inside the scenario (start outside the workspace), after the folder exists.
+    let failed = run(&["binocular-eye-to-hand", "--start", "9,9,9"])
+        .wait_with_output()
+        .unwrap();
+    assert!(!failed.status.success());
+    assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 0, "left behind");
+
+    let runs: Vec<_> = ["1", "2", "3"]
+        .iter()
+        .map(|seed| run(&["landmark-fov", "--seed", seed]))
+        .collect();
+    for child in runs {
+        assert!(child.wait_with_output().unwrap().status.success());
+    }
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let csv = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    let width = csv.lines().next().unwrap().split(',').count();
+    assert!(
+        csv.lines().all(|l| l.split(',').count() == width),
+        "a torn steps.csv"
+    );
+    assert!(csv.lines().count() > 10);
+    assert!(summary["steps"].as_u64().unwrap() > 0);
+    let hidden: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n.starts_with('.') && n != ".episervo-outputs")
+        .collect();
+    assert!(hidden.is_empty(), "temporary files left: {hidden:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
