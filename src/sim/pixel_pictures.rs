@@ -123,9 +123,9 @@ pub fn write_animation(
     path: &Path,
     delay_ms: u32,
 ) -> Result<()> {
-    let cannot = |e: String| Error::Image {
+    let cannot = |e: String| Error::Write {
         path: path.to_path_buf(),
-        message: format!("cannot write: {e}"),
+        message: e,
     };
     let mut bytes = Vec::new();
     {

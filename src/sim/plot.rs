@@ -43,9 +43,9 @@ fn colour(i: usize) -> RGBColor {
 }
 
 fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Io {
+    Error::Write {
         path: path.to_path_buf(),
-        source: std::io::Error::other(format!("plotting failed: {e}")),
+        message: format!("plotting failed: {e}"),
     }
 }
 

@@ -14,9 +14,9 @@ static FONT_ONCE: Once = Once::new();
 const FONT: &str = "sans-serif";
 
 fn err(path: &Path, e: impl std::fmt::Display) -> Error {
-    Error::Io {
+    Error::Write {
         path: path.to_path_buf(),
-        source: std::io::Error::other(format!("plotting failed: {e}")),
+        message: format!("plotting failed: {e}"),
     }
 }
 
