@@ -178,6 +178,9 @@ impl OutputDir {
     /// Creates DIR (and its parents) and a private staging folder in it; fails with "cannot
     /// write DIR" before any work when DIR cannot be created or written.
     pub fn prepare(dir: &Path) -> Result<Self> {
+        if dir.exists() && !dir.is_dir() {
+            return Err(write_error(dir, "it exists and is not a directory"));
+        }
         std::fs::create_dir_all(dir).map_err(|e| write_error(dir, e))?;
         let staging = temporary_path(&dir.join("staging"));
         std::fs::create_dir(&staging).map_err(|e| write_error(dir, e))?;
