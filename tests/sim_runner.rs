@@ -263,6 +263,34 @@ fn simulate_options_are_validated_or_refused_for_each_scenario() {
             &["auto-epipolar", "--sensing", "pixels", "--outliers", "0.1"],
             &["--outliers"],
         ),
+        (
+            &[
+                "auto-epipolar",
+                "--sensing",
+                "pixels",
+                "--image-noise",
+                "-1",
+            ],
+            &["image noise", "[0, 16]"],
+        ),
+        (
+            &[
+                "landmark-fov",
+                "--sensing",
+                "pixels",
+                "--actuation-noise",
+                "NaN",
+            ],
+            &["actuation noise"],
+        ),
+        (
+            &["landmark-fov", "--picture-every", "0"],
+            &["--picture-every"],
+        ),
+        (
+            &["landmark-fov", "--image-noise", "2"],
+            &["--sensing pixels"],
+        ),
     ];
     for (args, expected) in cases {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))

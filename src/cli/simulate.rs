@@ -63,10 +63,10 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "WxH", default_value = "320x240")]
     size: String,
     /// Pixel mode: Gaussian noise on every rendered frame, σ in grey levels (0 to 16).
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     image_noise: f64,
     /// Pixel mode: relative speed error per step (σ, e.g. 0.02 for 2 %) plus heading drift.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     actuation_noise: f64,
     /// Pixel mode with --out: keep every Nth frame for the pictures and the animation (default 5).
     #[arg(long, value_name = "N")]
@@ -198,6 +198,11 @@ fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
             "a finite speed ≥ 0 (m/s)",
         )?;
     }
+    if args.picture_every == Some(0) {
+        return Err(Error::InvalidInput(
+            "--picture-every 0: expected a whole number ≥ 1".into(),
+        ));
+    }
     if args.picture_every.is_some() && args.out.is_none() {
         return Err(Error::InvalidInput(
             "--picture-every applies only with --out (it thins the pictures written there)".into(),
@@ -305,13 +310,14 @@ pub fn run(args: SimulateArgs, out: &mut Output) -> Result<()> {
         focal_scale: args.focal_scale.unwrap_or(1.0),
     };
     // Created (and so checked writable) before the run, filled and moved into place after it.
+    let pixel = match args.sensing {
+        Sensing::Points => None,
+        Sensing::Pixels => Some(pixel_options(&args)?),
+    };
     let staged = args.out.as_deref().map(OutputDir::prepare).transpose()?;
-    let result = match args.sensing {
-        Sensing::Points => scenario::run(&args.scenario, &options)?,
-        Sensing::Pixels => {
-            let pixel = pixel_options(&args)?;
-            pixel_scenarios::run(&args.scenario, &options, &pixel)?
-        }
+    let result = match &pixel {
+        None => scenario::run(&args.scenario, &options)?,
+        Some(pixel) => pixel_scenarios::run(&args.scenario, &options, pixel)?,
     };
     if let Some(staged) = staged {
         scenario::write_outputs(&result, staged.path())?;
