@@ -22,22 +22,29 @@ pub fn read_capped(path: &Path, max_bytes: u64) -> Result<Vec<u8>> {
         path: path.to_path_buf(),
         source,
     };
+    let too_large = || {
+        Error::InvalidInput(format!(
+            "{}: larger than {} MiB, the most episervo reads from one file",
+            path.display(),
+            max_bytes >> 20
+        ))
+    };
     let file = std::fs::File::open(path).map_err(io)?;
-    let hint = file
+    // A plain file's size is known up front; a device or a pipe is read up to the cap.
+    let known = file
         .metadata()
         .ok()
         .filter(|m| m.is_file())
-        .map_or(0, |m| m.len().min(max_bytes));
-    let mut bytes = Vec::with_capacity(hint as usize);
+        .map(|m| m.len());
+    if known.is_some_and(|len| len > max_bytes) {
+        return Err(too_large());
+    }
+    let mut bytes = Vec::with_capacity(known.unwrap_or(0) as usize);
     file.take(max_bytes + 1)
         .read_to_end(&mut bytes)
         .map_err(io)?;
     if bytes.len() as u64 > max_bytes {
-        return Err(Error::InvalidInput(format!(
-            "{}: larger than {} MiB, the most episervo reads from one file",
-            path.display(),
-            max_bytes >> 20
-        )));
+        return Err(too_large());
     }
     Ok(bytes)
 }
@@ -218,6 +225,15 @@ mod tests {
             message.contains("/dev/zero") && message.contains("1 MiB"),
             "{message}"
         );
+        let big = std::env::temp_dir().join(format!("episervo-big-{}", std::process::id()));
+        std::fs::File::create(&big)
+            .unwrap()
+            .set_len(3 << 20)
+            .unwrap();
+        let err = read_capped(&big, 2 << 20).unwrap_err();
+        assert!(err.to_string().contains("2 MiB"), "{err}");
+        assert_eq!(read_capped(&big, 3 << 20).unwrap().len(), 3 << 20);
+        std::fs::remove_file(&big).unwrap();
         let err = load_gray(Path::new("/dev/null")).unwrap_err();
         assert!(err.to_string().contains("/dev/null"), "{err}");
     }
