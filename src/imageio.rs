@@ -240,7 +240,8 @@ mod tests {
 
     /// Seeded mutations of PNG and JPEG files (bit flips, overwritten, inserted and deleted
     /// runs, truncation, spliced halves): decoding gives an image or an error, never a panic,
-    /// and a truncated JPEG is always an error. About 3000 cases, well under a second.
+    /// and a truncated JPEG is always an error. 3000 cases on five seeds (four small encoded
+    /// frames and a real camera JPEG), about a second in the test profile.
     #[test]
     fn mutated_images_decode_or_fail_cleanly() {
         let name = Path::new("fuzz");
@@ -252,6 +253,11 @@ mod tests {
         ]
         .into_iter()
         .map(|(f, colour)| (encoded(f, colour), f == image::ImageFormat::Jpeg))
+        .chain(std::iter::once((
+            // A real camera JPEG (EXIF, Huffman tables and all).
+            std::fs::read(crate::benchdata::bundled("books_left.jpg")).unwrap(),
+            true,
+        )))
         .collect();
         let mut state = 0x9E37_79B9_7F4A_7C15u64;
         let mut next = move |below: usize| {
@@ -262,6 +268,10 @@ mod tests {
         };
         let started = std::time::Instant::now();
         let (mut decoded, mut refused) = (0, 0);
+        // Every seed must decode before it is mutated.
+        for (bytes, _) in &seeds {
+            decode_gray(bytes, name).unwrap();
+        }
         for case in 0..3000 {
             let (original, is_jpeg) = &seeds[case % seeds.len()];
             let mut bytes = original.clone();
