@@ -1,5 +1,5 @@
 //! Writes the benchmark's synthetic cases as JSON for the OpenCV peer script
-//! (`scripts/peers/opencv_fundamental.py`): correspondences in the `episervo fit` format plus
+//! (`scripts/peers/fundamental.py`): correspondences in the `episervo fit` format plus
 //! the ground truth (labels, true F, epipoles, K).
 //!
 //! `cargo run --release --example export_synthetic -- OUT_DIR [SEEDS]` (5 seeds per case by

@@ -1,5 +1,6 @@
 //! Bad input gives typed errors, never a panic, never a NaN model.
 
+use episervo::geometry::epipole::direction_angle;
 use episervo::geometry::rng::CounterRng;
 use episervo::geometry::synthetic::{named_motions, SceneSpec};
 use episervo::geometry::{estimate_fundamental, estimate_homography, Degeneracy, RansacConfig};
@@ -144,4 +145,28 @@ fn exactly_eight_clean_points_work() {
     cfg.min_inliers = 8;
     let fit = estimate_fundamental(&c, &d, &cfg).unwrap();
     assert!(fit.num_inliers >= 8, "{}", fit.num_inliers);
+}
+
+/// Issue 11: one correspondence at 10⁹ px among 200 good ones is an outlier, not a reason to
+/// call the whole set collinear; the fit is as good as without it.
+#[test]
+fn one_wild_correspondence_among_good_ones_is_an_outlier() {
+    let s = SceneSpec::new(named_motions()[3].1, 200, 0.0, 5).generate();
+    let clean = estimate_fundamental(&s.current, &s.desired, &RansacConfig::default()).unwrap();
+    for (wild_c, wild_d) in [
+        ([1e9, 1e9], [1e9, 1e9]),
+        ([1e9, -3e8], [200.0, 100.0]),
+        ([150.0, 90.0], [-1e9, 1e9]),
+    ] {
+        let (mut c, mut d) = (s.current.clone(), s.desired.clone());
+        c.insert(17, wild_c);
+        d.insert(17, wild_d);
+        let fit = estimate_fundamental(&c, &d, &RansacConfig::default()).unwrap();
+        assert_eq!(fit.degeneracy, Degeneracy::None, "{wild_c:?} {wild_d:?}");
+        assert!(!fit.inliers[17]);
+        assert!(fit.num_inliers + 2 >= clean.num_inliers);
+        let k_inv = s.spec.camera.k_inv();
+        let angle = direction_angle(&k_inv, &fit.epipole_current.unwrap(), &s.epipole_current);
+        assert!(angle.to_degrees() < 1.0, "{angle}");
+    }
 }

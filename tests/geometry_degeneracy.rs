@@ -238,3 +238,32 @@ fn early_stopping_scorer_selects_exactly_what_a_full_scorer_selects() {
         }
     }
 }
+
+/// Issue 11: a fronto-parallel plane seen across a large sideways translation gives an image
+/// translation homography, whose eigenvalues are all 1 like a rotation's; it is a planar scene
+/// (F undetermined), not a zero baseline. The structural test (H − I of rank 1, not 2) tells
+/// them apart without K; rotations about every axis are still recognised.
+#[test]
+fn sideways_translation_over_a_fronto_parallel_plane_is_planar_not_rotation() {
+    for (seed, tx) in [(0u64, 0.6), (1, -1.0), (2, 0.3)] {
+        let mut spec = SceneSpec::new(Motion::planar(0.0, tx, 0.0), 300, 0.1, seed);
+        spec.noise_px = 0.5;
+        spec.structure = Structure::DominantPlane {
+            normal: Vector3::z(),
+            distance_m: 5.0,
+            on_plane: 300,
+            near_m: 2.0,
+            far_m: 4.0,
+        };
+        let s = spec.generate();
+        let mut config = RansacConfig::default();
+        config.seed = seed;
+        let fit = estimate_fundamental(&s.current, &s.desired, &config).unwrap();
+        assert_eq!(
+            fit.degeneracy,
+            Degeneracy::PlanarScene,
+            "seed {seed}, tx {tx}"
+        );
+        assert!(fit.epipole_current.is_none());
+    }
+}

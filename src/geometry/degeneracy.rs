@@ -9,9 +9,15 @@
 //! * **Planar scene / pure rotation.** After the fit: if all but a handful of the inliers fit
 //!   one homography, F is not determined by the data. When that homography is conjugate to a
 //!   rotation (pure rotation, zero baseline: H = K R K⁻¹) the epipoles do not exist; otherwise the
-//!   scene is planar. Without the camera K the rotation test uses the eigenvalues of H (all of
-//!   equal modulus for K R K⁻¹), which cannot tell a rotation from a translation parallel to a
-//!   fronto-parallel plane (both unipotent); with K it tests K⁻¹HK for orthogonality.
+//!   scene is planar. With the camera K the test is K⁻¹HK orthogonal. Without K it is the
+//!   structure of H = K R K⁻¹ (scaled to det 1): its eigenvalues all have modulus 1, and H − I
+//!   is 0 (no rotation) or has rank 2 (R − I has two equal singular values; a conjugation
+//!   keeps the rank). A plane seen across a translation, H = I + t nᵀ/d, fails the first when
+//!   nᵀt ≠ 0 and the second always: with t parallel to a fronto-parallel plane every
+//!   eigenvalue is 1 too, but H − I = t nᵀ/d has rank 1. The rank is read in the
+//!   normalised coordinates of the points (a similarity, which keeps eigenvalues and ranks),
+//!   where the conjugating K is well conditioned, so the two singular values of a rotation stay
+//!   within a small factor of each other.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -20,6 +26,7 @@ use super::distances::transfer_error_sq;
 use super::epipole::epipole_desired;
 use super::homography::dlt;
 use super::linalg::normalize_frobenius;
+use super::normalize::Normalization;
 
 /// The five triplets of a 7-point sample that DEGENSAC tests.
 pub const DEGENSAC_TRIPLETS: [[usize; 3]; 5] =
@@ -139,15 +146,19 @@ pub fn fundamental_from_plane_and_parallax(
 }
 
 /// Whether H is (up to scale) conjugate to a rotation: K⁻¹HK orthogonal when K is known,
-/// otherwise all eigenvalues of H of equal modulus, within `tolerance` (relative).
+/// otherwise (module doc) all eigenvalues of H of equal modulus within `tolerance` (relative),
+/// and H − I either negligible (within `tolerance` of H) or of rank 2 (its second singular
+/// value at least `RANK2_RATIO` of the first) in the coordinates of `normalization` (the
+/// points' normalisation, used on both sides: T·H·T⁻¹).
 pub fn is_rotation_homography(
     h: &Matrix3<f64>,
     camera: Option<&PinholeCamera>,
+    normalization: &Normalization,
     tolerance: f64,
 ) -> bool {
     let m = match camera {
         Some(c) => c.k_inv() * h * c.k(),
-        None => *h,
+        None => normalization.transform * h * normalization.inverse,
     };
     let det = m.determinant();
     if !(det.abs() > 0.0) || !det.is_finite() {
@@ -160,7 +171,24 @@ pub fn is_rotation_homography(
             let moduli: Vec<f64> = m.complex_eigenvalues().iter().map(|z| z.norm()).collect();
             let max = moduli.iter().copied().fold(0.0, f64::max);
             let min = moduli.iter().copied().fold(f64::INFINITY, f64::min);
-            min > 0.0 && max / min - 1.0 <= tolerance
+            if !(min > 0.0 && max / min - 1.0 <= tolerance) {
+                return false;
+            }
+            let d = m - Matrix3::identity();
+            if d.norm() <= tolerance * m.norm() {
+                return true;
+            }
+            let s = d.singular_values();
+            let mut s: Vec<f64> = s.iter().copied().collect();
+            s.sort_by(|a, b| b.total_cmp(a));
+            s[1] >= RANK2_RATIO * s[0]
         }
     }
 }
+
+/// The least ratio of the two larger singular values of T·(H − I)·T⁻¹ for a rotation: about
+/// 1/f'² for a pan, f' the focal length in normalised units (0.1 for f ≈ 2.2 times the points'
+/// mean distance from their centre, 0.01 at 7 times: a 25° field of view on points that fill
+/// the image), more about other axes; a translation over a fronto-parallel plane gives the
+/// noise level (rank 1, about 10⁻³ at 0.5 px noise). Narrower fields of view need the camera.
+pub const RANK2_RATIO: f64 = 0.01;

@@ -88,6 +88,21 @@ impl Normalization {
         })
     }
 
+    /// A normalisation that a few wild points cannot move: the coordinate-wise median as the
+    /// centre and the median distance from it as the scale (RANSAC's minimal samples are drawn
+    /// in it; a single correspondence at 10⁹ px would put the Hartley centroid millions of
+    /// pixels from every other point and crush them together). `None` as for `hartley`.
+    pub fn robust(points: &[[f64; 2]]) -> Option<Self> {
+        let centre = median_point(points)?;
+        let mut dist: Vec<f64> = points
+            .iter()
+            .map(|p| ((p[0] - centre[0]).powi(2) + (p[1] - centre[1]).powi(2)).sqrt())
+            .collect();
+        let mid = dist.len() / 2;
+        let (_, median, _) = dist.select_nth_unstable_by(mid, f64::total_cmp);
+        Self::from_centroid(centre, *median)
+    }
+
     /// The scale factor s of `T` (normalised = s·(x − centroid)).
     #[inline]
     pub fn scale(&self) -> f64 {
@@ -178,6 +193,20 @@ pub(crate) const PAIR: [[usize; 3]; 3] = [[0, 1, 2], [1, 3, 4], [2, 4, 5]];
 /// Degree in (x, y) of each of [`monomials`]: under x → s·x it scales by s^degree.
 pub(crate) const DEGREE: [usize; 6] = [2, 2, 1, 2, 1, 0];
 
+/// The coordinate-wise median of `points` (the upper median for an even count); `None` when
+/// there are none.
+pub fn median_point(points: &[[f64; 2]]) -> Option<[f64; 2]> {
+    if points.is_empty() {
+        return None;
+    }
+    let mid = points.len() / 2;
+    let median = |k: usize| {
+        let mut v: Vec<f64> = points.iter().map(|p| p[k]).collect();
+        *v.select_nth_unstable_by(mid, f64::total_cmp).1
+    };
+    Some([median(0), median(1)])
+}
+
 /// Centroids of the used points (positive weight, or all without weights) in both images and
 /// how many there are; the first pass of the solvers' fused normalisation. `None` when no
 /// point is used.
@@ -215,5 +244,21 @@ mod tests {
         assert!((n.transform * n.inverse - Matrix3::identity()).norm() < 1e-12);
         assert!(Normalization::hartley(&[[1.0, 1.0], [1.0, 1.0]], None).is_none());
         assert!(Normalization::hartley(&[], None).is_none());
+    }
+
+    #[test]
+    fn robust_normalisation_ignores_one_wild_point() {
+        let mut pts: Vec<[f64; 2]> = (0..99)
+            .map(|i| [(i % 10) as f64 * 50.0, (i / 10) as f64 * 40.0])
+            .collect();
+        let tame = Normalization::robust(&pts).unwrap();
+        pts.push([1e9, -1e9]);
+        let wild = Normalization::robust(&pts).unwrap();
+        // The centre moves by at most one rank and the scale barely changes.
+        assert!((wild.scale() / tame.scale() - 1.0).abs() < 0.05);
+        let q = wild.apply([225.0, 180.0]);
+        assert!(q[0].abs() < 0.5 && q[1].abs() < 0.5, "{q:?}");
+        assert!(Normalization::robust(&[[1.0, 1.0], [1.0, 1.0]]).is_none());
+        assert!(Normalization::robust(&[]).is_none());
     }
 }

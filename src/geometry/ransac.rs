@@ -21,7 +21,7 @@ use super::degeneracy::{
 use super::distances::transfer_error_sq;
 use super::epipole::{epipole_current, epipole_desired, null_vector_rank2};
 use super::fundamental::{eight_point, seven_point_raw};
-use super::gold_standard::refine_fundamental;
+use super::gold_standard::{epipole_uncertainty, refine_fundamental, MlLoss};
 use super::homography::{dlt, four_point_raw};
 use super::linalg::normalize_frobenius;
 use super::normalize::Normalization;
@@ -642,6 +642,7 @@ impl Fit<'_> {
         let rotation = is_rotation_homography(
             &h,
             self.config.camera.as_ref(),
+            &self.nc,
             self.config.rotation_tolerance,
         );
         let verdict = if rotation {
@@ -671,6 +672,7 @@ impl Fit<'_> {
         let degeneracy = if is_rotation_homography(
             &h,
             self.config.camera.as_ref(),
+            &self.nc,
             self.config.rotation_tolerance,
         ) {
             Degeneracy::PureRotation
@@ -691,8 +693,29 @@ impl Fit<'_> {
             degeneracy,
             timings: self.timings,
             scorer: self.scorer.name(),
+            uncertainty: None,
         })
     }
+}
+
+/// The noise level of the inliers of `f`: 1.4826 × the median Sampson distance (the MAD
+/// estimate of σ for zero-mean residuals; the Sampson distance of a correspondence with noise σ
+/// in each coordinate of both images has standard deviation σ). 0 without inliers.
+fn robust_sigma(
+    f: &Matrix3<f64>,
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    inliers: &[bool],
+) -> f64 {
+    let mut r: Vec<f64> = (0..current.len())
+        .filter(|&i| inliers[i])
+        .map(|i| super::distances::sampson(f, current[i], desired[i]))
+        .collect();
+    if r.is_empty() {
+        return 0.0;
+    }
+    let mid = r.len() / 2;
+    1.4826 * *r.select_nth_unstable_by(mid, f64::total_cmp).1
 }
 
 fn ms(t: Instant) -> f64 {
@@ -723,8 +746,8 @@ pub fn estimate(
     check_correspondences(kind, current, desired)?;
     let t = Instant::now();
     let degenerate = || Error::Degenerate("all points coincide".into());
-    let nc = Normalization::hartley(current, None).ok_or_else(degenerate)?;
-    let nd = Normalization::hartley(desired, None).ok_or_else(degenerate)?;
+    let nc = Normalization::robust(current).ok_or_else(degenerate)?;
+    let nd = Normalization::robust(desired).ok_or_else(degenerate)?;
     let prepared = PreparedCorrespondences::new(current, desired)?;
     scorer.set_correspondences(&prepared)?;
     let mut fit = Fit {
@@ -817,21 +840,29 @@ pub fn estimate(
     }
     let mut inliers = inlier_mask(kind, &best.model, current, desired, config.threshold_px);
     let mut num_inliers = inliers.iter().filter(|&&b| b).count();
+    let ml_loss = match config.ml_cauchy_scale {
+        Some(factor) => MlLoss::Cauchy {
+            scale_px: (factor * robust_sigma(&best.model, current, desired, &inliers))
+                .clamp(1e-3 * config.threshold_px, config.threshold_px),
+        },
+        None => MlLoss::Squared,
+    };
+    let pick = |points: &[[f64; 2]], mask: &[bool]| -> Vec<[f64; 2]> {
+        points
+            .iter()
+            .zip(mask)
+            .filter(|(_, &i)| i)
+            .map(|(p, _)| *p)
+            .collect()
+    };
     if kind == ModelKind::Fundamental && config.ml_iterations > 0 {
         let t = Instant::now();
-        let pick = |points: &[[f64; 2]]| -> Vec<[f64; 2]> {
-            points
-                .iter()
-                .zip(&inliers)
-                .filter(|(_, &i)| i)
-                .map(|(p, _)| *p)
-                .collect()
-        };
         if let Some(refined) = refine_fundamental(
             &best.model,
-            &pick(current),
-            &pick(desired),
+            &pick(current, &inliers),
+            &pick(desired, &inliers),
             config.ml_iterations,
+            ml_loss,
         ) {
             let refined_inliers =
                 inlier_mask(kind, &refined, current, desired, config.threshold_px);
@@ -853,10 +884,21 @@ pub fn estimate(
         (degeneracy, homography) = fit.plane_verdict(&inliers)?;
         fit.timings.degeneracy_ms += ms(t);
     }
-    let (mut ec, mut ed) = (None, None);
+    let (mut ec, mut ed, mut uncertainty) = (None, None, None);
     if kind == ModelKind::Fundamental && degeneracy == Degeneracy::None {
         ec = epipole_current(&best.model);
         ed = epipole_desired(&best.model);
+        if config.uncertainty {
+            let t = Instant::now();
+            uncertainty = epipole_uncertainty(
+                &best.model,
+                &pick(current, &inliers),
+                &pick(desired, &inliers),
+                ml_loss,
+                config.camera.as_ref(),
+            );
+            fit.timings.refinement_ms += ms(t);
+        }
     }
     fit.timings.total_ms = ms(t_total);
     Ok(TwoView {
@@ -872,5 +914,6 @@ pub fn estimate(
         degeneracy,
         timings: fit.timings,
         scorer: fit.scorer.name(),
+        uncertainty,
     })
 }

@@ -54,8 +54,17 @@ fn vector(v: &Option<Vector3<f64>>) -> Value {
 /// The JSON of a fit: `model`, `F` or `H` (three rows), `epipole_current`, `epipole_desired`
 /// (unit homogeneous, or null when the degeneracy makes them undefined), `homography` (the
 /// dominant one of a planar / rotation verdict, or null), `inliers` (input order),
-/// `num_inliers`, `cost`, `iterations`, `degeneracy`, `timings_ms`, `scorer`.
+/// `num_inliers`, `cost`, `iterations`, `degeneracy`, `timings_ms`, `scorer`, and the
+/// first-order uncertainty of the epipoles (null where not computed): `epipole_current_std_deg`,
+/// `epipole_desired_std_deg` (angular standard deviations, degrees) and
+/// `epipole_current_pixel_cov`, `epipole_desired_pixel_cov` (2×2, px², null where the epipole
+/// is at infinity).
 pub fn two_view_json(fit: &TwoView) -> Value {
+    let u = fit.uncertainty.as_ref();
+    let cov = |m: Option<&nalgebra::Matrix2<f64>>| match m {
+        Some(m) => json!([[m[(0, 0)], m[(0, 1)]], [m[(1, 0)], m[(1, 1)]]]),
+        None => Value::Null,
+    };
     let key = match fit.model {
         ModelKind::Fundamental => "F",
         ModelKind::Homography => "H",
@@ -72,6 +81,10 @@ pub fn two_view_json(fit: &TwoView) -> Value {
         "degeneracy": fit.degeneracy.as_str(),
         "timings_ms": fit.timings,
         "scorer": fit.scorer,
+        "epipole_current_std_deg": u.map(|u| u.current_std_deg),
+        "epipole_desired_std_deg": u.map(|u| u.desired_std_deg),
+        "epipole_current_pixel_cov": cov(u.and_then(|u| u.current_pixel_cov.as_ref())),
+        "epipole_desired_pixel_cov": cov(u.and_then(|u| u.desired_pixel_cov.as_ref())),
     });
     out[key] = rows(&fit.matrix);
     out
@@ -111,6 +124,12 @@ pub fn two_view_text(fit: &TwoView) -> String {
     };
     s += &format!("epipole_current: {}\n", epi(&fit.epipole_current));
     s += &format!("epipole_desired: {}\n", epi(&fit.epipole_desired));
+    if let Some(u) = &fit.uncertainty {
+        s += &format!(
+            "epipole std: current {:.3} deg, desired {:.3} deg\n",
+            u.current_std_deg, u.desired_std_deg
+        );
+    }
     s += &format!(
         "inliers: {} of {}\niterations: {}\ndegeneracy: {}{}\nscorer: {}\ntotal: {:.3} ms\n",
         fit.num_inliers,

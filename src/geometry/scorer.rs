@@ -3,13 +3,15 @@
 //!
 //! # Exact semantics (the GPU scorer in `vision` must reproduce them bit for bit)
 //!
-//! **Data.** [`PreparedCorrespondences::new`] computes the centroid of each image's points in
-//! f64, subtracts it, and rounds the centred coordinates to f32 (`as f32`, round to nearest).
+//! **Data.** [`PreparedCorrespondences::new`] computes the centre of each image's points in
+//! f64 (the coordinate-wise median, `normalize::median_point`: a wild point cannot move it
+//! and cost the other points their f32 precision), subtracts it, and rounds the centred
+//! coordinates to f32 (`as f32`, round to nearest).
 //! Correspondence j is the f32 quadruple `(xc, yc, xd, yd)` = `points[j]`.
 //!
 //! **Models.** A pixel-space model M (f64) becomes a centred-coordinate model by one shared host
 //! function, [`PreparedCorrespondences::centred_model`]: with Tc, Td the translations by the
-//! centroids, F' = Tdᵀ·F·Tc and H' = Td⁻¹·H·Tc, divided by their Frobenius norm (sign kept),
+//! centres, F' = Tdᵀ·F·Tc and H' = Td⁻¹·H·Tc, divided by their Frobenius norm (sign kept),
 //! then each entry rounded to f32, row-major `m[0..9]`.
 //!
 //! **Threshold.** `t2 = (threshold_px * threshold_px) as f32` (the product in f64).
@@ -64,6 +66,7 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use nalgebra::Matrix3;
 use rayon::prelude::*;
 
+use super::normalize::median_point;
 use super::rng::CounterRng;
 use super::validate::{check_finite, check_same_length};
 use crate::{Error, Result};
@@ -249,9 +252,9 @@ const SHUFFLE_SEED: u64 = 0x5eed_5c0e;
 /// Correspondences in centred f32 coordinates, as every scorer sees them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PreparedCorrespondences {
-    /// Centroid of the current points (pixels, f64).
+    /// Centre (coordinate-wise median) of the current points (pixels, f64).
     pub centroid_current: [f64; 2],
-    /// Centroid of the desired points (pixels, f64).
+    /// Centre (coordinate-wise median) of the desired points (pixels, f64).
     pub centroid_desired: [f64; 2],
     /// `(xc, yc, xd, yd)` per correspondence, centred, f32, in a fixed shuffled order: one
     /// `vec4<f32>` each on the GPU.
@@ -263,15 +266,8 @@ impl PreparedCorrespondences {
     pub fn new(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Result<Self> {
         check_same_length(current, desired)?;
         check_finite(current, desired)?;
-        let centroid = |pts: &[[f64; 2]]| {
-            let n = pts.len().max(1) as f64;
-            let (sx, sy) = pts
-                .iter()
-                .fold((0.0, 0.0), |(a, b), p| (a + p[0], b + p[1]));
-            [sx / n, sy / n]
-        };
-        let cc = centroid(current);
-        let cd = centroid(desired);
+        let cc = median_point(current).unwrap_or([0.0; 2]);
+        let cd = median_point(desired).unwrap_or([0.0; 2]);
         let mut points: Vec<[f32; 4]> = current
             .iter()
             .zip(desired)

@@ -1,7 +1,7 @@
 //! The inputs and outputs of a two-view fit: [`RansacConfig`], [`TwoView`], [`Degeneracy`],
-//! [`Timings`].
+//! [`EpipoleUncertainty`], [`Timings`].
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix2, Matrix3, SMatrix, Vector3};
 
 use super::camera::PinholeCamera;
 use super::scorer::ModelKind;
@@ -59,6 +59,19 @@ pub struct RansacConfig {
     /// Levenberg–Marquardt iterations of the final maximum-likelihood refinement of F on its
     /// inliers (Sampson distance, rank 2 kept exactly; `geometry::gold_standard`); 0 disables.
     pub ml_iterations: usize,
+    /// Scale of the Cauchy loss of that refinement and of the covariance, a multiple of the
+    /// inliers' noise level σ̂ (1.4826 × their median Sampson distance under the RANSAC
+    /// model), capped at `threshold_px`; `None`: the squared Sampson distance. On real matches
+    /// (most of them exact to a fraction of a pixel, a tail of coarse-level keypoints inside
+    /// the threshold) the tail then stops pulling F. The default 1.5 was chosen on the bundled
+    /// rectified pair's ground truth (with OpenCV ORB matches and with episervo's own; 2.385,
+    /// Cauchy's 95 %-efficiency constant, tilts the epipolar lines of the latter by 0.22°
+    /// against 0.18°); on the 45 synthetic Gaussian cases 1.5, 2.385 and least squares are
+    /// within the seed-to-seed noise of each other (docs/benchmarks.md).
+    pub ml_cauchy_scale: Option<f64>,
+    /// Compute the first-order covariance of F and its epipoles on the final inliers
+    /// ([`TwoView::uncertainty`]).
+    pub uncertainty: bool,
 }
 
 impl Default for RansacConfig {
@@ -82,6 +95,8 @@ impl Default for RansacConfig {
             chance_fit_ratio: 0.05,
             camera: None,
             ml_iterations: 30,
+            ml_cauchy_scale: Some(1.5),
+            uncertainty: true,
         }
     }
 }
@@ -131,6 +146,12 @@ impl RansacConfig {
         if !(self.rotation_tolerance.is_finite() && self.rotation_tolerance > 0.0) {
             return bad("rotation_tolerance must be positive".into());
         }
+        if self
+            .ml_cauchy_scale
+            .is_some_and(|s| !(s.is_finite() && s > 0.0))
+        {
+            return bad("ml_cauchy_scale must be positive".into());
+        }
         Ok(())
     }
 }
@@ -171,6 +192,24 @@ pub struct Timings {
     pub total_ms: f64,
 }
 
+/// The first-order uncertainty of a fitted F and its epipoles (`geometry::gold_standard`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct EpipoleUncertainty {
+    /// Standard deviation (degrees) of the current epipole's direction: the root of the
+    /// expected squared angle between the estimated and the true direction. The direction is
+    /// K⁻¹e when `RansacConfig::camera` is set, else the unit pixel-homogeneous epipole.
+    pub current_std_deg: f64,
+    /// The same for the desired epipole.
+    pub desired_std_deg: f64,
+    /// 2×2 covariance (px²) of the current epipole in pixels, where it is finite.
+    pub current_pixel_cov: Option<Matrix2<f64>>,
+    /// The same for the desired epipole.
+    pub desired_pixel_cov: Option<Matrix2<f64>>,
+    /// 9×9 covariance of F's entries (row-major, F of unit Frobenius norm with the sign of
+    /// `TwoView::matrix`); rank 7.
+    pub f_cov: SMatrix<f64, 9, 9>,
+}
+
 /// The result of a two-view fit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TwoView {
@@ -196,4 +235,7 @@ pub struct TwoView {
     pub timings: Timings,
     /// `HypothesisScorer::name` of the scorer used.
     pub scorer: &'static str,
+    /// First-order covariance of F and the epipoles from the final inliers, when the epipoles
+    /// are given and `RansacConfig::uncertainty` is set.
+    pub uncertainty: Option<EpipoleUncertainty>,
 }

@@ -31,7 +31,8 @@ pub fn check_finite(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Result<()> {
     }
 }
 
-/// Validates correspondences: equal lengths, finite, enough distinct ones, not all collinear.
+/// Validates correspondences: equal lengths, finite, enough distinct ones, not (nearly) all
+/// collinear.
 pub fn check_correspondences(
     kind: ModelKind,
     current: &[[f64; 2]],
@@ -66,13 +67,38 @@ pub fn check_correspondences(
         )));
     }
     for (name, pts) in [("current", current), ("desired", desired)] {
-        if collinear(pts) {
+        if collinear(&central(pts)) {
             return Err(Error::Degenerate(format!(
-                "all {name} points are collinear or coincident"
+                "the {name} points are collinear or coincident (all but the farthest {} % of them)",
+                100 / TRIM_FRACTION_INV
             )));
         }
     }
     Ok(())
+}
+
+/// The farthest 1/`TRIM_FRACTION_INV` of the points (from the coordinate-wise median) is left out
+/// of the spread test, so that a few wild correspondences (a point at 10⁹ px among hundreds of
+/// good ones) neither hide a real degeneracy nor fake one; RANSAC then deals with them.
+const TRIM_FRACTION_INV: usize = 10;
+
+/// The points without the farthest tenth from their coordinate-wise median (all of them when
+/// there are fewer than 10).
+fn central(pts: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    let Some(m) = super::normalize::median_point(pts) else {
+        return Vec::new();
+    };
+    let drop = pts.len() / TRIM_FRACTION_INV;
+    if drop == 0 {
+        return pts.to_vec();
+    }
+    let mut by_distance: Vec<(f64, [f64; 2])> = pts
+        .iter()
+        .map(|p| ((p[0] - m[0]).powi(2) + (p[1] - m[1]).powi(2), *p))
+        .collect();
+    let keep = pts.len() - drop;
+    by_distance.select_nth_unstable_by(keep - 1, |a, b| a.0.total_cmp(&b.0));
+    by_distance[..keep].iter().map(|(_, p)| *p).collect()
 }
 
 /// All points on one line (or one point): the smaller eigenvalue of their 2×2 covariance is
