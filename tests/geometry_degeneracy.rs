@@ -267,3 +267,63 @@ fn sideways_translation_over_a_fronto_parallel_plane_is_planar_not_rotation() {
         assert!(fit.epipole_current.is_none());
     }
 }
+
+/// Issue 14 / 11: a chessboard-like grid on a board tilted about the baseline, seen by a
+/// rectified stereo rig (translation along x only): every eigenvalue of the homography is 1
+/// and H − I has rank 2 (not 1) in pixels, yet it is a plane across a translation. The
+/// verdict is planar, with or without outliers, and a pure pan of the same rig is still a
+/// rotation.
+#[test]
+fn chessboard_seen_by_a_stereo_rig_is_planar_and_a_pan_is_rotation() {
+    use episervo::geometry::rng::CounterRng;
+    use episervo::geometry::synthetic::default_camera;
+    use nalgebra::Rotation3;
+    let cam = default_camera();
+    let board = Rotation3::from_axis_angle(&Vector3::x_axis(), 0.4);
+    let pair = |rotation: Rotation3<f64>, t: Vector3<f64>, outliers: f64, seed: u64| {
+        let mut rng = CounterRng::new(seed, 77);
+        let (mut c, mut d) = (Vec::new(), Vec::new());
+        for r in 0..15 {
+            for k in 0..20 {
+                let grid = Vector3::new(-1.2 + 0.12 * k as f64 + 0.06, -0.9 + 0.12 * r as f64, 0.0);
+                let p = board * grid + Vector3::new(0.0, 0.0, 3.0);
+                let q = rotation * p + t;
+                let pc = cam.project([p.x, p.y, p.z]).unwrap();
+                let pd = cam.project([q.x, q.y, q.z]).unwrap();
+                c.push([pc[0] + 0.3 * rng.normal(), pc[1] + 0.3 * rng.normal()]);
+                if rng.unit_f64() < outliers {
+                    d.push([rng.unit_f64() * 640.0, rng.unit_f64() * 480.0]);
+                } else {
+                    d.push([pd[0] + 0.3 * rng.normal(), pd[1] + 0.3 * rng.normal()]);
+                }
+            }
+        }
+        (c, d)
+    };
+    for seed in 0..5 {
+        for outliers in [0.0, 0.2] {
+            let (c, d) = pair(
+                Rotation3::identity(),
+                Vector3::new(0.12, 0.0, 0.0),
+                outliers,
+                seed,
+            );
+            let mut config = RansacConfig::default();
+            config.seed = seed;
+            let fit = estimate_fundamental(&c, &d, &config).unwrap();
+            assert_eq!(
+                fit.degeneracy,
+                Degeneracy::PlanarScene,
+                "seed {seed}, {outliers}"
+            );
+            let pan = Rotation3::from_axis_angle(&Vector3::y_axis(), 0.1);
+            let (c, d) = pair(pan, Vector3::zeros(), outliers, seed);
+            let fit = estimate_fundamental(&c, &d, &config).unwrap();
+            assert_eq!(
+                fit.degeneracy,
+                Degeneracy::PureRotation,
+                "seed {seed}, {outliers}, pan"
+            );
+        }
+    }
+}

@@ -10,14 +10,19 @@
 //!   one homography, F is not determined by the data. When that homography is conjugate to a
 //!   rotation (pure rotation, zero baseline: H = K R K⁻¹) the epipoles do not exist; otherwise the
 //!   scene is planar. With the camera K the test is K⁻¹HK orthogonal. Without K it is the
-//!   structure of H = K R K⁻¹ (scaled to det 1): its eigenvalues all have modulus 1, and H − I
-//!   is 0 (no rotation) or has rank 2 (R − I has two equal singular values; a conjugation
-//!   keeps the rank). A plane seen across a translation, H = I + t nᵀ/d, fails the first when
-//!   nᵀt ≠ 0 and the second always: with t parallel to a fronto-parallel plane every
-//!   eigenvalue is 1 too, but H − I = t nᵀ/d has rank 1. The rank is read in the
-//!   normalised coordinates of the points (a similarity, which keeps eigenvalues and ranks),
-//!   where the conjugating K is well conditioned, so the two singular values of a rotation stay
-//!   within a small factor of each other.
+//!   structure of H = K R K⁻¹ (scaled to det 1), not the size of its eigenvalues alone: H then
+//!   keeps the image of the absolute conic, Hᵀ·ω·H = ω for the positive definite
+//!   ω = (K Kᵀ)⁻¹. So H is a rotation's when the linear map ω ↦ Hᵀ·ω·H − ω on symmetric
+//!   matrices has a (near) null space that holds a positive definite matrix. A plane seen
+//!   across a translation fails it even where every eigenvalue has modulus 1: for a
+//!   translation t parallel to the plane (a stereo rig before a wall, a chessboard tilted about
+//!   the baseline, the floor), H = I + t nᵀ/d, and the matrices it keeps satisfy ω·t = 0:
+//!   singular, never positive definite. The camera is assumed to have square pixels and no
+//!   skew (ω₀₀ = ω₁₁, ω₀₁ = 0): a verged stereo rig (a small yaw with the baseline) before a
+//!   plane tilted about the baseline keeps some conic to first order, a skewed one. The test
+//!   runs in the points' normalised coordinates
+//!   (T·H·T⁻¹, a similarity: eigenvalues and the existence of ω are kept), where the
+//!   conjugating K is well conditioned.
 
 use nalgebra::{Matrix3, Vector3};
 
@@ -147,9 +152,8 @@ pub fn fundamental_from_plane_and_parallax(
 
 /// Whether H is (up to scale) conjugate to a rotation: K⁻¹HK orthogonal when K is known,
 /// otherwise (module doc) all eigenvalues of H of equal modulus within `tolerance` (relative),
-/// and H − I either negligible (within `tolerance` of H) or of rank 2 (its second singular
-/// value at least `RANK2_RATIO` of the first) in the coordinates of `normalization` (the
-/// points' normalisation, used on both sides: T·H·T⁻¹).
+/// and either H ≈ I (within `tolerance`) or a positive definite ω with Hᵀ·ω·H ≈ ω, in the
+/// coordinates of `normalization` (the points' normalisation, used on both sides: T·H·T⁻¹).
 pub fn is_rotation_homography(
     h: &Matrix3<f64>,
     camera: Option<&PinholeCamera>,
@@ -174,21 +178,92 @@ pub fn is_rotation_homography(
             if !(min > 0.0 && max / min - 1.0 <= tolerance) {
                 return false;
             }
-            let d = m - Matrix3::identity();
-            if d.norm() <= tolerance * m.norm() {
+            if (m - Matrix3::identity()).norm() <= tolerance * m.norm() {
                 return true;
             }
-            let s = d.singular_values();
-            let mut s: Vec<f64> = s.iter().copied().collect();
-            s.sort_by(|a, b| b.total_cmp(a));
-            s[1] >= RANK2_RATIO * s[0]
+            keeps_a_positive_definite_conic(&m, tolerance)
         }
     }
 }
 
-/// The least ratio of the two larger singular values of T·(H − I)·T⁻¹ for a rotation: about
-/// 1/f'² for a pan, f' the focal length in normalised units (0.1 for f ≈ 2.2 times the points'
-/// mean distance from their centre, 0.01 at 7 times: a 25° field of view on points that fill
-/// the image), more about other axes; a translation over a fronto-parallel plane gives the
-/// noise level (rank 1, about 10⁻³ at 0.5 px noise). Narrower fields of view need the camera.
-pub const RANK2_RATIO: f64 = 0.01;
+/// The least ratio of the smallest to the largest eigenvalue magnitude of a conic ω that
+/// counts as positive definite: ω = (K Kᵀ)⁻¹ in normalised coordinates has about 1/f'² (f' the
+/// focal length in normalised units: 0.02 for f ≈ 5 times the points' mean distance from
+/// their centre, a 30° field of view on points that fill the image), while the conics a
+/// translation homography keeps are singular up to the noise (about 10⁻³ at 0.5 px).
+pub const CONIC_DEFINITENESS: f64 = 5e-3;
+
+/// Whether the near null space of ω ↦ mᵀ·ω·m − ω (its two smallest singular values, both
+/// within `tolerance` of the largest: a rotation keeps a pencil of conics) holds the positive
+/// definite ω of a camera with square pixels and no skew.
+fn keeps_a_positive_definite_conic(m: &Matrix3<f64>, tolerance: f64) -> bool {
+    use nalgebra::{SMatrix, SVector};
+    const PAIRS: [(usize, usize); 6] = [(0, 0), (1, 1), (2, 2), (0, 1), (0, 2), (1, 2)];
+    let conic = |v: &SVector<f64, 6>| {
+        let mut w = Matrix3::zeros();
+        for (k, &(i, j)) in PAIRS.iter().enumerate() {
+            w[(i, j)] = v[k];
+            w[(j, i)] = v[k];
+        }
+        w
+    };
+    let mut a = SMatrix::<f64, 6, 6>::zeros();
+    for k in 0..6 {
+        let mut e = SVector::<f64, 6>::zeros();
+        e[k] = 1.0;
+        let w = conic(&e);
+        let l = m.transpose() * w * m - w;
+        for (r, &(i, j)) in PAIRS.iter().enumerate() {
+            a[(r, k)] = l[(i, j)];
+        }
+    }
+    let svd = a.svd(false, true);
+    let Some(v_t) = svd.v_t else {
+        return false;
+    };
+    let top = svd.singular_values.max();
+    if !(top > 0.0 && top.is_finite()) {
+        return false;
+    }
+    // A rotation keeps exactly a pencil of conics: the two smallest singular values.
+    let mut order: Vec<usize> = (0..6).collect();
+    order.sort_by(|&x, &y| svd.singular_values[x].total_cmp(&svd.singular_values[y]));
+    if svd.singular_values[order[1]] > tolerance * top {
+        return false;
+    }
+    let null: Vec<SVector<f64, 6>> = order[..2].iter().map(|&k| v_t.row(k).transpose()).collect();
+    // The camera has square pixels and no skew: ω ∝ [[1, 0, −cx], [0, 1, −cy], [·, ·, ·]],
+    // two linear conditions (ω₀₀ = ω₁₁, ω₀₁ = 0) that pick one conic from the null space. A
+    // translation whose homography happens to keep some conic (a verged stereo rig before a
+    // plane tilted about its baseline keeps one to first order) keeps a skewed one.
+    let n = SMatrix::<f64, 6, 3>::from_fn(|r, k| null.get(k).map_or(0.0, |v| v[r]));
+    let c = SMatrix::<f64, 2, 6>::from_row_slice(&[
+        1.0, -1.0, 0.0, 0.0, 0.0, 0.0, //
+        0.0, 0.0, 0.0, 1.0, 0.0, 0.0,
+    ]);
+    let cn = c * n;
+    // The combination (within the null vectors found) closest to those conditions.
+    let k = null.len();
+    let gram = (cn.transpose() * cn).fixed_view::<3, 3>(0, 0).into_owned();
+    let eig = gram.symmetric_eigen();
+    let best = (0..k)
+        .min_by(|&x, &y| eig.eigenvalues[x].total_cmp(&eig.eigenvalues[y]))
+        .unwrap_or(0);
+    let coefficients = eig.eigenvectors.column(best);
+    let v = n * coefficients;
+    let w = conic(&v);
+    let scale = 0.5 * (w[(0, 0)].abs() + w[(1, 1)].abs());
+    if !(scale > 0.0) {
+        return false;
+    }
+    let square = (w[(0, 0)] - w[(1, 1)]).abs() <= CAMERA_SHAPE_TOLERANCE * scale
+        && w[(0, 1)].abs() <= CAMERA_SHAPE_TOLERANCE * scale;
+    let e = w.symmetric_eigenvalues();
+    let (lo, hi) = (e.min(), e.max());
+    let (small, big) = if hi <= 0.0 { (-hi, -lo) } else { (lo, hi) };
+    square && big > 0.0 && small >= CONIC_DEFINITENESS * big
+}
+
+/// How far (relative) the conic a rotation keeps may be from a square-pixel, zero-skew
+/// camera's: noise and real lenses (aspect ratios within a few per cent).
+pub const CAMERA_SHAPE_TOLERANCE: f64 = 0.1;
