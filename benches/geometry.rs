@@ -79,5 +79,43 @@ fn whole_fits(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, scorer_throughput, whole_fits);
+/// Planar scenes next to general ones with as many correspondences and outliers, one thread
+/// (issue 14: the DEGENSAC / plane-and-parallax path at most 2× the general path). The plane is
+/// the degeneracy tests' (a wall 8 m away, tilted, seen while driving forward and turning);
+/// every inlier lies on it, so the verdict is `planar_scene`.
+fn planar_fits(c: &mut Criterion) {
+    use episervo::geometry::synthetic::{Motion, Structure};
+    use nalgebra::Vector3;
+    let mut group = c.benchmark_group("fit_planar_single_thread");
+    group.sample_size(20);
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let config = RansacConfig::default();
+    let motion = Motion::planar(0.05, 0.2, -0.8);
+    for (n, out) in [(300usize, 0.2), (1000, 0.2), (1000, 0.5)] {
+        let id = format!("{n}pts_{:02}pct", (out * 100.0) as u32);
+        let general = SceneSpec::new(motion, n, out, 7).generate();
+        let mut spec = SceneSpec::new(motion, n, out, 7);
+        spec.structure = Structure::DominantPlane {
+            normal: Vector3::new(0.0, -0.3, 1.0).normalize(),
+            distance_m: 8.0,
+            on_plane: n,
+            near_m: 2.0,
+            far_m: 4.0,
+        };
+        let planar = spec.generate();
+        for (name, s) in [("general", &general), ("planar", &planar)] {
+            group.bench_function(BenchmarkId::new(name, &id), |b| {
+                b.iter(|| {
+                    one.install(|| estimate_fundamental(&s.current, &s.desired, &config).unwrap())
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, scorer_throughput, whole_fits, planar_fits);
 criterion_main!(benches);
