@@ -36,12 +36,17 @@ impl SideBySide {
 
     /// A small cross at a pixel of the current (`in_desired = false`) or desired image.
     pub fn draw_point(&mut self, at: [f64; 2], in_desired: bool, colour: Rgb<u8>) {
+        self.draw_cross(at, in_desired, 2, colour);
+    }
+
+    /// A cross of `half` pixels each way at a pixel of the current or desired image.
+    pub fn draw_cross(&mut self, at: [f64; 2], in_desired: bool, half: i32, colour: Rgb<u8>) {
         let offset = if in_desired {
             self.desired_offset_x as f64
         } else {
             0.0
         };
-        draw_cross(&mut self.canvas, [at[0] + offset, at[1]], 2, colour);
+        draw_cross(&mut self.canvas, [at[0] + offset, at[1]], half, colour);
     }
 
     /// The line `a·x + b·y + c = 0` (pixel coordinates of one image) across that image.

@@ -9,6 +9,7 @@ use episervo::sim::binocular_pixels::{
 use episervo::sim::binocular_run::POINTS_TOLERANCE_M;
 use episervo::sim::binocular_run::{run_binocular, BinocularRun, BinocularScenario};
 use episervo::sim::pixel_loop::ActuationNoise;
+use episervo::sim::pixel_pictures::MAX_PICTURES;
 use episervo::sim::pixel_scenarios::PixelOptions;
 use episervo::sim::stereo_rig::Table;
 use episervo::vision::frontend::Backend;
@@ -54,11 +55,7 @@ fn check_converged(run: &BinocularRun, label: &str) {
         assert!(step.speed_m_s <= s.speed_limit_m_s * (1.0 + 1e-9));
     }
     assert_eq!(p.end_effector_detected, [1.0, 1.0], "{label}");
-    assert!(
-        p.mean_detections > 15.0,
-        "{label}: {} markers",
-        p.mean_detections
-    );
+    assert!(p.mean_matches > 15.0, "{label}: {} markers", p.mean_matches);
 }
 
 fn row(label: &str, run: &BinocularRun) -> String {
@@ -70,8 +67,8 @@ fn row(label: &str, run: &BinocularRun) -> String {
         s.convergence_rate_per_s,
         s.stopped_steps,
         s.refused_steps,
-        p.mean_detections,
-        s.fundamental_points,
+        p.mean_matches,
+        p.mean_inliers,
         p.pair_matches,
         p.fundamental_check_max_px,
         p.target_measured,
@@ -99,8 +96,8 @@ fn default_start_converges_from_pixels() {
         p.image_size[0],
         p.image_size[1],
         p.frames_rendered,
-        p.render_ms,
-        p.detect_ms,
+        p.stage_ms.render,
+        p.stage_ms.frontend,
         p.pair_frontend_ms,
         seconds
     );
@@ -108,6 +105,78 @@ fn default_start_converges_from_pixels() {
     assert_eq!(p.backend, "cpu");
     assert_eq!(p.image_size, [320, 240]);
     assert!(s.convergence_rate_per_s > 0.5 && s.convergence_fit_r2 > 0.98);
+}
+
+/// The keys every pixel-mode summary has, at its top level.
+const PIXEL_KEYS: [&str; 9] = [
+    "sensing",
+    "backend",
+    "image_size",
+    "steps_per_second",
+    "mean_matches",
+    "mean_inliers",
+    "frames_rendered",
+    "stage_ms",
+    "converged",
+];
+
+/// A short run keeping every 5th step: the same steps as without pictures, the summary's
+/// pixel-mode keys at the top level without points mode's `fundamental_points`, and the
+/// pictures (both views side by side, first and last step among them) and the animation.
+#[test]
+fn short_run_writes_pictures_and_pixel_keys() {
+    let short = |keep_every| BinocularScenario {
+        seed: 1,
+        duration_s: 0.6,
+        pixels: Some(PixelOptions {
+            keep_every,
+            ..PixelOptions::default()
+        }),
+        ..BinocularScenario::default()
+    };
+    let plain = run_binocular(&short(None)).unwrap();
+    let run = run_binocular(&short(Some(5))).unwrap();
+    assert!(plain.pictures.is_none());
+    assert_eq!(format!("{:?}", plain.steps), format!("{:?}", run.steps));
+    let json = serde_json::to_value(&run.summary).unwrap();
+    for key in PIXEL_KEYS {
+        assert!(json.get(key).is_some(), "no {key} in {json}");
+    }
+    for stage in ["render", "frontend", "estimate", "control"] {
+        assert!(json["stage_ms"][stage].as_f64().unwrap() >= 0.0, "{stage}");
+    }
+    assert_eq!(json["sensing"], "pixels");
+    assert_eq!(json["frames_rendered"], 60);
+    for gone in [
+        "fundamental_points",
+        "pixels",
+        "render_ms",
+        "mean_detections",
+    ] {
+        assert!(json.get(gone).is_none(), "{gone} in {json}");
+    }
+    let pictures = run.pictures.as_ref().expect("pictures kept");
+    let kept: Vec<usize> = pictures.kept.iter().map(|k| k.step).collect();
+    assert_eq!(kept, [0, 5, 10, 15, 20, 25, 29]);
+    let dir = std::env::temp_dir().join(format!(
+        "episervo-binocular-pictures-{}",
+        std::process::id()
+    ));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    pictures.write(&dir).unwrap();
+    let step = image::open(dir.join("frames/step_0000.png")).unwrap();
+    assert_eq!((step.width(), step.height()), (1280, 480));
+    assert!(dir.join("frames/step_0029.png").is_file());
+    let written = std::fs::read_dir(dir.join("frames")).unwrap().count();
+    assert!(written == kept.len() && written <= MAX_PICTURES);
+    for file in ["camera_1.png", "camera_2.png", "animation.gif"] {
+        assert!(
+            std::fs::metadata(dir.join(file)).unwrap().len() > 1000,
+            "{file}"
+        );
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 /// The rendered markers sit where the cameras project their centres (to a small fraction of

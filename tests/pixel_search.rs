@@ -5,6 +5,7 @@
 use std::time::Instant;
 
 use episervo::sim::pixel_loop::ActuationNoise;
+use episervo::sim::pixel_pictures::MAX_PICTURES;
 use episervo::sim::pixel_scenarios::PixelOptions;
 use episervo::sim::search_run::{run_search, SearchRun, SearchScenario};
 use episervo::vision::frontend::Backend;
@@ -27,6 +28,10 @@ fn scenario(seed: u64, pixels: PixelOptions) -> SearchScenario {
         ..SearchScenario::default()
     }
 }
+
+/// Seconds of the shortened search: past the start of the scan, so that chained views are
+/// among the kept steps.
+const SHORT_SEARCH_S: f64 = 4.8;
 
 /// Twice the points-mode tolerance (one bin).
 fn tolerance(run: &SearchRun) -> f64 {
@@ -55,46 +60,125 @@ fn line(seed: u64, run: &SearchRun, seconds: f64) -> String {
 
 const HEADER: &str = "seed converged    true     est   error  angle0 objpx  patt  views  matches  true%   steps  wall s";
 
-/// Seed 1 on the CPU backend: the object starts out of view (not one pixel of it in the first
-/// mobile frame), the search finds it and its depth within two bins.
+/// The keys every pixel-mode summary has, at its top level.
+const PIXEL_KEYS: [&str; 9] = [
+    "sensing",
+    "backend",
+    "image_size",
+    "steps_per_second",
+    "mean_matches",
+    "mean_inliers",
+    "frames_rendered",
+    "stage_ms",
+    "converged",
+];
+
+/// Seed 1 on the CPU backend through `episervo simulate ... --sensing pixels --out DIR`: the
+/// object starts out of view (not one pixel of it in the first mobile frame), the search finds
+/// it and its depth within two bins; the summary has the pixel-mode keys at its top level
+/// (nothing nested, nothing twice) and the run writes its pictures and animation.
 #[test]
 fn seed_1_finds_the_object_from_out_of_view() {
+    let dir = std::env::temp_dir().join(format!("episervo-search-cli-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
     let t = Instant::now();
-    let run = run_search(&scenario(1, pixel_options(0.0, 0.0))).unwrap();
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
+        .args(["simulate", "epipolar-line-search", "--sensing", "pixels"])
+        .args(["--seed", "1", "--json", "--picture-every", "10", "--out"])
+        .arg(&dir)
+        .output()
+        .unwrap();
     let seconds = t.elapsed().as_secs_f64();
-    let s = &run.summary;
-    let p = s.pixels.as_ref().unwrap();
-    println!("{HEADER}\n{}", line(1, &run, seconds));
-    println!(
-        "sensing {} backend {} image {:?} fixed {:?}; keypoints {:.0}, candidates {:.0} per frame; \
-         {} frames, render {:.1} ms, front end {:.1} ms, matching {:.2} ms per frame; \
-         {:.1} steps/s",
-        s.sensing,
-        s.backend,
-        s.image_size,
-        p.fixed_image_size,
-        p.mean_keypoints,
-        p.mean_candidates,
-        p.frames_rendered,
-        p.render_ms,
-        p.frontend_ms,
-        p.match_ms,
-        p.steps_per_second
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
     );
-    assert_eq!(s.sensing, "pixels");
-    assert_eq!(s.backend, "cpu");
-    assert!(!s.object_in_view_at_start, "object in view at the start");
+    let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is JSON");
+    println!("{s:#}\n{seconds:.1} s");
+    for key in PIXEL_KEYS {
+        assert!(s.get(key).is_some(), "no {key}");
+    }
+    for stage in ["render", "frontend", "estimate", "control"] {
+        assert!(s["stage_ms"][stage].as_f64().unwrap() >= 0.0, "{stage}");
+    }
+    assert!(s.get("pixels").is_none(), "pixel figures nested");
+    assert_eq!(s["sensing"], "pixels");
+    assert_eq!(s["backend"], "cpu");
+    assert_eq!(s["image_size"], serde_json::json!([320, 240]));
+    assert!(s["mean_inliers"].as_f64().unwrap() <= s["mean_matches"].as_f64().unwrap());
     assert_eq!(
-        p.object_pixels_at_start, 0,
+        s["object_in_view_at_start"], false,
+        "object in view at the start"
+    );
+    assert_eq!(
+        s["object_pixels_at_start"], 0,
         "object pixels in the first frame"
     );
-    assert!(p.pick_shows_object);
-    assert!(s.converged, "no decision: {s:?}");
+    assert_eq!(s["pick_shows_object"], true);
+    assert_eq!(s["converged"], true, "no decision");
+    let (error, bin) = (
+        s["depth_error_m"].as_f64().unwrap(),
+        s["bin_width_m"].as_f64().unwrap(),
+    );
     assert!(
-        s.depth_error_m <= tolerance(&run),
-        "depth error {:.3} m > {:.3} m",
-        s.depth_error_m,
-        tolerance(&run)
+        error <= 2.0 * bin,
+        "depth error {error:.3} m > {:.3} m",
+        2.0 * bin
+    );
+
+    let steps = s["steps"].as_u64().unwrap() as usize;
+    let csv = std::fs::read_to_string(dir.join("steps.csv")).unwrap();
+    assert_eq!(csv.lines().count(), steps + 1);
+    let last = format!("frames/step_{:04}.png", steps - 1);
+    for file in [
+        "fixed.png",
+        "mobile_first.png",
+        "frames/step_0000.png",
+        &last,
+    ] {
+        let picture = image::open(dir.join(file)).unwrap_or_else(|e| panic!("{file}: {e}"));
+        assert!(picture.width() >= 320, "{file}");
+    }
+    let step = image::open(dir.join("frames/step_0000.png")).unwrap();
+    assert_eq!((step.width(), step.height()), (1280, 480));
+    let pictures = std::fs::read_dir(dir.join("frames")).unwrap().count();
+    assert!(
+        (2..=MAX_PICTURES).contains(&pictures),
+        "{pictures} pictures"
+    );
+    assert!(std::fs::metadata(dir.join("animation.gif")).unwrap().len() > 1000);
+    let on_disk: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(on_disk, s);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// Keeping steps for pictures (a mobile view rendered for the picture at each kept step the
+/// law chains none) changes no step: a shortened search with and without them.
+#[test]
+fn pictures_change_no_step() {
+    let short = |keep_every| SearchScenario {
+        max_duration_s: SHORT_SEARCH_S,
+        ..scenario(
+            1,
+            PixelOptions {
+                keep_every,
+                ..pixel_options(0.0, 0.0)
+            },
+        )
+    };
+    let plain = run_search(&short(None)).unwrap();
+    let kept = run_search(&short(Some(7))).unwrap();
+    assert!(plain.pictures.is_none());
+    assert_eq!(format!("{:?}", plain.steps), format!("{:?}", kept.steps));
+    let pictures = kept.pictures.expect("pictures kept");
+    let last = kept.steps.len() - 1;
+    assert_eq!(pictures.kept.first().map(|k| k.step), Some(0));
+    assert_eq!(pictures.kept.last().map(|k| k.step), Some(last));
+    assert!(
+        pictures.kept.iter().any(|k| !k.candidates.is_empty()),
+        "no chained view kept"
     );
 }
 

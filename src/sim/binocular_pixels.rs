@@ -46,7 +46,8 @@ use nalgebra::{Point3, Vector3, Vector4};
 
 use super::binocular_run::{draw_start, summarise, BinocularRun, BinocularScenario, BinocularStep};
 use super::cartesian::CartesianRobot;
-use super::pixel_loop::frame_noise_seed;
+use super::manip_pictures::{BinocularKept, BinocularPictures};
+use super::pixel_loop::{frame_noise_seed, StageMeans};
 use super::pixel_scenarios::{pixel_frontend_config, scaled_camera, PixelOptions};
 use super::stereo_rig::{default_rig, Table};
 use crate::control::binocular::{
@@ -108,16 +109,32 @@ const MAX_RING_NOISE: f64 = 4.0;
 /// Fewest core pixels of a marker.
 const MIN_CORE_PX: usize = 3;
 
-/// What pixel mode adds to the binocular summary.
+/// What pixel mode adds to the binocular summary (flattened into it): first the keys every
+/// pixel-mode summary carries, then this scenario's own.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct BinocularPixelFigures {
     /// "cpu" or "gpu": where the front end ran (the frames are rendered on the CPU).
     pub backend: String,
     pub image_size: [u32; 2],
+    /// Control steps per wall-clock second over the whole loop (the workcell's set-up, the
+    /// fixed views and the pair's F included).
+    pub steps_per_second: f64,
+    /// The law's matches: markers detected per step, both cameras together (at most 18: the
+    /// end effector's and the table's eight in each).
+    pub mean_matches: f64,
+    /// The law's inliers: inliers of the pair's fundamental matrix (estimated once, from the
+    /// front end's matches between the two cameras' first frames), on which the epipolar
+    /// guard rests.
+    pub mean_inliers: f64,
+    /// Frames rendered, both cameras together (two per step).
+    pub frames_rendered: usize,
+    /// Mean wall-clock milliseconds per step: `render` both frames, `frontend` the marker
+    /// detection, `estimate` the image-space target (the table centre's image), `control` the
+    /// law's command.
+    pub stage_ms: StageMeans,
     pub image_noise_grey: f64,
     pub actuation_noise: f64,
-    /// Front-end matches between the two cameras' first frames (the fundamental matrix's
-    /// input; its inliers are `fundamental_points`).
+    /// Front-end matches between the two cameras' first frames (the pair's F's input).
     pub pair_matches: usize,
     /// RMS and largest epipolar distance (px) of the true projections of workspace points
     /// under the estimated F (scoring only).
@@ -125,23 +142,15 @@ pub struct BinocularPixelFigures {
     pub fundamental_check_max_px: f64,
     /// The epipolar guard's tolerance the law used ([`pixel_gains`]).
     pub epipolar_tolerance_px: f64,
-    /// Markers detected per step, both cameras together (at most 18: the end effector's and
-    /// the table's eight in each).
-    pub mean_detections: f64,
     /// Share of the steps in which each camera detected the end-effector marker.
     pub end_effector_detected: [f64; 2],
     /// Share of the steps in which both cameras measured the target (two lines through
     /// opposite table markers in each); the other steps keep the last target.
     pub target_measured: f64,
-    pub frames_rendered: usize,
-    /// Mean wall-clock milliseconds per step: rendering both frames, detecting the markers.
-    pub render_ms: f64,
-    pub detect_ms: f64,
     /// Wall-clock milliseconds of rendering the fixed scene's two views (once).
     pub fixed_render_ms: f64,
     /// Wall-clock milliseconds of the front end's pair matching (once).
     pub pair_frontend_ms: f64,
-    pub steps_per_second: f64,
 }
 
 /// The true rig at another image size: K scaled as the pixel scenarios scale it (same field
@@ -1045,7 +1054,8 @@ pub fn run_with_design(
     let mut steps = Vec::with_capacity(n_steps);
     let mut target: Option<Vector4<f64>> = None;
     let (mut detections, mut ee_seen, mut target_seen) = (0usize, [0usize; 2], 0usize);
-    let mut detect_ms = 0.0;
+    let mut sums = StageMeans::default();
+    let mut kept = Vec::new();
     for k in 0..n_steps {
         let t_s = k as f64 * s.dt_s;
         if k > 0 {
@@ -1055,12 +1065,14 @@ pub fn run_with_design(
         }
         let t = Instant::now();
         let tables = [detect_table(&frames[0]), detect_table(&frames[1])];
-        let targets = [target_from_table(&tables[0]), target_from_table(&tables[1])];
         let mut ee = [
             detect_end_effector(&frames[0]),
             detect_end_effector(&frames[1]),
         ];
-        detect_ms += t.elapsed().as_secs_f64() * 1e3;
+        sums.frontend += t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let targets = [target_from_table(&tables[0]), target_from_table(&tables[1])];
+        sums.estimate += t.elapsed().as_secs_f64() * 1e3;
         detections += ee.iter().flatten().count();
         detections += tables
             .iter()
@@ -1095,7 +1107,21 @@ pub fn run_with_design(
                 }
             }
         }
+        if pixel
+            .keep_every
+            .is_some_and(|every| k % every.max(1) == 0 || k + 1 == n_steps)
+        {
+            kept.push(BinocularKept {
+                step: k,
+                frames: frames.clone(),
+                end_effector: ee,
+                table_markers: tables,
+                target: [target[0], target[1], target[2], target[3]],
+            });
+        }
+        let t = Instant::now();
         let cmd = servo.command(ee, &target);
+        sums.control += t.elapsed().as_secs_f64() * 1e3;
         let u: Vector3<f64> = cmd.velocity_m_s;
         steps.push(BinocularStep {
             t_s,
@@ -1127,30 +1153,45 @@ pub fn run_with_design(
     let seconds = loop_start.elapsed().as_secs_f64();
     summary.sensing = "pixels";
     summary.noise_px = 0.0;
+    // Pixel mode reports the pair F's inliers as `mean_inliers`.
+    summary.fundamental_points = None;
     summary.pixels = Some(BinocularPixelFigures {
         backend: pair.backend.to_string(),
         image_size: [pixel.width, pixel.height],
+        steps_per_second: if seconds > 0.0 {
+            steps.len() as f64 / seconds
+        } else {
+            f64::NAN
+        },
+        mean_matches: detections as f64 / n,
+        mean_inliers: pair.inliers as f64,
+        frames_rendered: 2 * steps.len(),
+        stage_ms: StageMeans {
+            render: render_ms / n,
+            frontend: sums.frontend / n,
+            estimate: sums.estimate / n,
+            control: sums.control / n,
+        },
         image_noise_grey: pixel.image_noise_grey,
         actuation_noise: sigma,
         pair_matches: pair.matches,
         fundamental_check_px: check_rms,
         fundamental_check_max_px: check_max,
         epipolar_tolerance_px: gains.epipolar_tolerance_px,
-        mean_detections: detections as f64 / n,
         end_effector_detected: ee_seen.map(|c| c as f64 / n),
         target_measured: target_seen as f64 / n,
-        frames_rendered: 2 * steps.len(),
-        render_ms: render_ms / n,
-        detect_ms: detect_ms / n,
         fixed_render_ms,
         pair_frontend_ms: pair.frontend_ms,
-        steps_per_second: if seconds > 0.0 {
-            steps.len() as f64 / seconds
-        } else {
-            f64::NAN
-        },
     });
-    Ok(BinocularRun { steps, summary })
+    let pictures = pixel.keep_every.map(|_| BinocularPictures {
+        fundamental: pair.matrix,
+        kept,
+    });
+    Ok(BinocularRun {
+        steps,
+        summary,
+        pictures,
+    })
 }
 
 #[cfg(test)]

@@ -115,15 +115,18 @@ pub struct BinocularSummary {
     pub steps: usize,
     pub stopped_steps: usize,
     pub refused_steps: usize,
-    /// Inliers of the fundamental matrix estimated from scene points (pixel mode: from the
-    /// front end's matches between the two cameras' views).
-    pub fundamental_points: usize,
+    /// Inliers of the fundamental matrix estimated from scene points (points mode; pixel
+    /// mode reports the inliers of the pair's F as `mean_inliers`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub fundamental_points: Option<usize>,
     pub model_error: ModelError,
     /// σ of the simulated detections (points mode; 0 in pixel mode, which has none).
     pub noise_px: f64,
     /// "points" (projected points with noise) or "pixels" (rendered images only).
     pub sensing: &'static str,
-    /// Pixel mode's figures (backend, image size, detections), absent in points mode.
+    /// Pixel mode's figures at the top level: the keys every pixel-mode summary has
+    /// (`backend`, `image_size`, `steps_per_second`, `mean_matches`, `mean_inliers`,
+    /// `frames_rendered`, `stage_ms`) and this scenario's own; absent in points mode.
     #[serde(flatten)]
     pub pixels: Option<super::binocular_pixels::BinocularPixelFigures>,
 }
@@ -132,6 +135,8 @@ pub struct BinocularSummary {
 pub struct BinocularRun {
     pub steps: Vec<BinocularStep>,
     pub summary: BinocularSummary,
+    /// Pixel mode with `keep_every`: the kept steps' frames and detections, for pictures.
+    pub pictures: Option<super::manip_pictures::BinocularPictures>,
 }
 
 /// A start in the workspace at least 10 cm from the target.
@@ -263,7 +268,11 @@ pub fn run_binocular(s: &BinocularScenario) -> Result<BinocularRun> {
         final_error,
         fundamental_points,
     );
-    Ok(BinocularRun { steps, summary })
+    Ok(BinocularRun {
+        steps,
+        summary,
+        pictures: None,
+    })
 }
 
 /// The summary of a run (points mode; pixel mode adds its figures).
@@ -297,7 +306,7 @@ pub(crate) fn summarise(
         steps: steps.len(),
         stopped_steps: count(BinocularStatus::EndEffectorLost),
         refused_steps: count(BinocularStatus::InconsistentDetections),
-        fundamental_points,
+        fundamental_points: Some(fundamental_points),
         model_error: s.model_error,
         noise_px: s.noise_px,
         sensing: "points",

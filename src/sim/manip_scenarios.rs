@@ -278,7 +278,9 @@ impl ManipRun {
         }
     }
 
-    /// Writes DIR/summary.json, DIR/steps.csv and the PNG plots.
+    /// Writes DIR/summary.json, DIR/steps.csv and the PNG plots; in pixel mode with kept
+    /// steps also the pictures (`manip_pictures`): DIR/frames/step_NNNN.png,
+    /// DIR/animation.gif and the first views.
     pub fn write_outputs(&self, dir: &Path) -> Result<()> {
         std::fs::create_dir_all(dir).map_err(|source| Error::Io {
             path: dir.to_path_buf(),
@@ -291,8 +293,14 @@ impl ManipRun {
         })?;
         self.recording().write_csv(&dir.join("steps.csv"))?;
         match self {
-            ManipRun::Binocular(run, rec) => binocular_plots(run, rec, dir),
-            ManipRun::Search(run, rec) => search_plots(run, rec, dir),
+            ManipRun::Binocular(run, rec) => {
+                binocular_plots(run, rec, dir)?;
+                run.pictures.as_ref().map_or(Ok(()), |p| p.write(dir))
+            }
+            ManipRun::Search(run, rec) => {
+                search_plots(run, rec, dir)?;
+                run.pictures.as_ref().map_or(Ok(()), |p| p.write(dir))
+            }
         }
     }
 }

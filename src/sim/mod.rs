@@ -26,6 +26,7 @@ pub mod binocular_run;
 pub mod cartesian;
 pub mod clutter;
 pub mod free_camera;
+pub mod manip_pictures;
 pub mod manip_scenarios;
 pub mod pair_fundamental;
 pub mod posterior_plot;

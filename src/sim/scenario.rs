@@ -627,20 +627,10 @@ pub fn write_outputs(run: &ScenarioRun, dir: &Path) -> Result<()> {
 /// Pixel mode's pictures: DIR/goal.png, DIR/frames/step_NNNN.png (current beside goal, with
 /// matches and epipolar lines) for the kept steps, and DIR/animation.gif of them.
 fn write_pixel_outputs(pixels: &PixelLoopResult, dir: &Path) -> Result<()> {
-    super::outputs::save_png_atomic(&pixels.goal_frame, &dir.join("goal.png"))?;
-    if pixels.kept.is_empty() {
-        return Ok(());
-    }
-    let frames = dir.join("frames");
-    std::fs::create_dir_all(&frames).map_err(|source| Error::Io {
-        path: frames.clone(),
-        source,
-    })?;
-    super::pixel_pictures::write_step_pictures(&pixels.kept, &pixels.goal_frame, &frames)?;
-    super::pixel_pictures::write_animation(
+    super::pixel_pictures::write_run_pictures(
+        dir,
+        &[("goal.png", &pixels.goal_frame)],
         &pixels.kept,
-        &pixels.goal_frame,
-        &dir.join("animation.gif"),
-        120,
+        |k| super::pixel_pictures::step_picture(k, &pixels.goal_frame),
     )
 }

@@ -41,7 +41,9 @@ use std::time::Instant;
 use image::GrayImage;
 use nalgebra::{Point3, Vector3, Vector6};
 
-use super::pixel_loop::frame_noise_seed;
+use super::manip_pictures::{SearchKept, SearchPictures};
+use super::pixel_loop::{frame_noise_seed, StageMeans};
+use super::pixel_pictures::line_in_desired;
 use super::pixel_scenarios::{pixel_frontend_config, scaled_camera, PixelOptions};
 use super::rng::SimRng;
 use super::search_run::{
@@ -141,14 +143,29 @@ impl SearchPixelConfig {
     }
 }
 
-/// What pixel mode measured.
+/// What pixel mode measured (flattened into the search summary, beside the `backend`,
+/// `image_size` and `mean_matches` both modes have): first the keys every pixel-mode summary
+/// carries, then this scenario's own.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SearchPixelFigures {
-    pub backend: String,
-    pub image_size: [u32; 2],
-    pub fixed_image_size: [u32; 2],
+    /// Control steps per wall-clock second over the whole loop (set-up, the fixed frame and
+    /// the pattern included; the frames rendered for pictures alone excluded).
+    pub steps_per_second: f64,
+    /// The law's inliers: matches it accepted (projected onto the search segment) per view
+    /// it chained; the summary's `mean_matches` are the matcher's matches along the line.
+    pub mean_inliers: f64,
+    /// Mobile frames rendered for the law (only the views it chains are rendered; the fixed
+    /// frame, rendered once, and frames rendered for pictures are not counted).
+    pub frames_rendered: usize,
+    /// Mean wall-clock milliseconds per control step (steps without a view count 0 for the
+    /// first three): `render` the mobile frame, `frontend` its keypoints and descriptors,
+    /// `estimate` the candidates in the band and their matching to the pattern, `control` the
+    /// law's step (the depth posterior included). On the GPU backend the frame is rendered in
+    /// the front end's submission: `render` is 0 and `frontend` holds both.
+    pub stage_ms: StageMeans,
     pub image_noise_grey: f64,
     pub actuation_noise: f64,
+    pub fixed_image_size: [u32; 2],
     /// Whether the fixed frame shows the object at the first pick.
     pub pick_shows_object: bool,
     /// Pattern keypoints (fixed frame, within the patch) and how many lie on the object.
@@ -156,21 +173,12 @@ pub struct SearchPixelFigures {
     pub pattern_on_object: usize,
     /// Mobile-frame pixels that show the object at the start (0: out of view).
     pub object_pixels_at_start: usize,
-    /// Mobile frames rendered (only the views the law chains are rendered).
-    pub frames_rendered: usize,
+    /// Mean keypoints per mobile frame.
     pub mean_keypoints: f64,
-    /// Mean keypoints between the patch's extremal epipolar lines.
+    /// Mean keypoints between the patch's extremal epipolar lines (the band) per frame.
     pub mean_candidates: f64,
-    /// Mean matches the matcher made per frame, and the fraction of them that are true.
-    pub mean_matches: f64,
+    /// Fraction of the matcher's matches that are true (scoring only).
     pub true_match_fraction: f64,
-    /// Mean wall-clock milliseconds per frame: rendering, front end (with the host
-    /// descriptors), matching along the line. On the GPU backend the frame is rendered in the
-    /// front end's submission: `render_ms` is 0 and `frontend_ms` holds both.
-    pub render_ms: f64,
-    pub frontend_ms: f64,
-    pub match_ms: f64,
-    pub steps_per_second: f64,
     pub wall_time_s: f64,
 }
 
@@ -599,13 +607,14 @@ impl FrameSource {
         Ok(f)
     }
 
-    /// Renders mobile frame `k` and returns the front end's keypoints of it, described.
+    /// Renders mobile frame `k` and returns the front end's keypoints of it, described, and
+    /// the frame.
     pub fn mobile_frame(
         &mut self,
         scene: &RenderScene,
         camera: &PosedCamera,
         k: u64,
-    ) -> Result<FrameFeatures> {
+    ) -> Result<(FrameFeatures, GrayImage)> {
         let rc = render_camera(camera)?;
         let options = self.options(k);
         let (w, h) = (camera.intrinsics.width, camera.intrinsics.height);
@@ -637,7 +646,7 @@ impl FrameSource {
             FrameFeatures::describe(&frame, keypoints, &pair.layouts[0], self.frontend.config())?;
         self.frontend_ms += t.elapsed().as_secs_f64() * 1e3;
         self.frames += 1;
-        Ok(features)
+        Ok((features, frame))
     }
 }
 
@@ -677,11 +686,26 @@ struct PixelSensing {
     match_ms: f64,
     true_match_px: f64,
     started: Instant,
+    /// Keep every this many steps (and the last) for pictures.
+    keep_every: Option<usize>,
+    pictures: Option<SearchPictures>,
+    /// The last view the law chained, for pictures: step, frame, candidates, matches.
+    last_view: Option<LastView>,
+    /// Wall-clock milliseconds spent on pictures alone (left out of the loop's rate).
+    picture_ms: f64,
+}
+
+/// A chained view as a picture shows it.
+struct LastView {
+    step: usize,
+    frame: GrayImage,
+    candidates: Vec<[f64; 2]>,
+    matches: Vec<([f64; 2], [f64; 2])>,
 }
 
 impl SearchSensing for PixelSensing {
     fn view(&mut self, k: usize, mobile: &PosedCamera, pick: [f64; 2]) -> Result<Vec<[f64; 2]>> {
-        let features = self
+        let (features, frame) = self
             .source
             .mobile_frame(&self.scene.render, mobile, k as u64)?;
         let t = Instant::now();
@@ -704,7 +728,69 @@ impl SearchSensing for PixelSensing {
                 }
             }
         }
+        if self.pictures.is_some() {
+            let t = Instant::now();
+            self.last_view = Some(LastView {
+                step: k,
+                frame,
+                candidates: candidates.iter().map(|&i| features.positions[i]).collect(),
+                matches: matches
+                    .iter()
+                    .map(|m| (self.pattern.positions[m.pattern_index], m.mobile_px))
+                    .collect(),
+            });
+            self.picture_ms += t.elapsed().as_secs_f64() * 1e3;
+        }
         Ok(matches.iter().map(|m| m.mobile_px).collect())
+    }
+
+    fn step_done(
+        &mut self,
+        k: usize,
+        mobile: &PosedCamera,
+        pick: [f64; 2],
+        phase: &'static str,
+        last: bool,
+    ) -> Result<()> {
+        let keep = self
+            .keep_every
+            .is_some_and(|every| k % every.max(1) == 0 || last);
+        if !keep || self.pictures.is_none() {
+            return Ok(());
+        }
+        let t = Instant::now();
+        let (frame, candidates, matches) = match self.last_view.take() {
+            Some(v) if v.step == k => (v.frame, v.candidates, v.matches),
+            // No view chained this step: render the one the camera has, for the picture
+            // alone (the CPU reference gives the pixels either backend would).
+            _ => {
+                let options = self.source.options(k as u64);
+                let frame = render_cpu(&self.scene.render, &render_camera(mobile)?, &options)?;
+                (frame, Vec::new(), Vec::new())
+            }
+        };
+        let f = self.setup.fundamental(&mobile.camera_from_world)?;
+        if let Some(pictures) = &mut self.pictures {
+            pictures.kept.push(SearchKept {
+                step: k,
+                phase,
+                mobile_frame: frame,
+                pick,
+                pick_line: line_in_desired(&f, pick),
+                candidates,
+                matches,
+            });
+        }
+        self.picture_ms += t.elapsed().as_secs_f64() * 1e3;
+        Ok(())
+    }
+
+    fn take_pictures(&mut self) -> Option<SearchPictures> {
+        self.pictures.take()
+    }
+
+    fn matches_per_frame(&self) -> Option<f64> {
+        Some(self.matches_total as f64 / self.source.frames.max(1) as f64)
     }
 
     fn object_centre(&self) -> Point3<f64> {
@@ -724,19 +810,28 @@ impl SearchSensing for PixelSensing {
         actuate(screw, self.actuation_sigma, &mut self.actuation_rng)
     }
 
-    fn figures(&self, steps: usize) -> Option<SearchPixelFigures> {
+    fn figures(
+        &self,
+        steps: usize,
+        control_ms: f64,
+        accepted_per_view: f64,
+    ) -> Option<SearchPixelFigures> {
         let frames = self.source.frames.max(1) as f64;
-        let seconds = self.started.elapsed().as_secs_f64();
+        let n = steps.max(1) as f64;
+        let seconds = self.started.elapsed().as_secs_f64() - self.picture_ms * 1e-3;
         Some(SearchPixelFigures {
+            steps_per_second: steps as f64 / seconds.max(1e-9),
+            mean_inliers: accepted_per_view,
             frames_rendered: self.source.frames,
+            stage_ms: StageMeans {
+                render: self.source.render_ms / n,
+                frontend: self.source.frontend_ms / n,
+                estimate: self.match_ms / n,
+                control: control_ms / n,
+            },
             mean_keypoints: self.keypoints_total as f64 / frames,
             mean_candidates: self.candidates_total as f64 / frames,
-            mean_matches: self.matches_total as f64 / frames,
             true_match_fraction: self.true_total as f64 / self.matches_total.max(1) as f64,
-            render_ms: self.source.render_ms / frames,
-            frontend_ms: self.source.frontend_ms / frames,
-            match_ms: self.match_ms / frames,
-            steps_per_second: steps as f64 / seconds.max(1e-9),
             wall_time_s: seconds,
             ..self.figures.clone()
         })
@@ -828,26 +923,28 @@ pub(crate) fn run(
     );
 
     let figures = SearchPixelFigures {
-        backend: source.backend_name().into(),
-        image_size: [pixel.width, pixel.height],
-        fixed_image_size: [fw, fh],
+        steps_per_second: 0.0,
+        mean_inliers: 0.0,
+        frames_rendered: 0,
+        stage_ms: StageMeans::default(),
         image_noise_grey: pixel.image_noise_grey,
         actuation_noise: pixel.actuation.relative_sigma,
+        fixed_image_size: [fw, fh],
         pick_shows_object,
         pattern_keypoints: pattern.len(),
         pattern_on_object,
         object_pixels_at_start,
-        frames_rendered: 0,
         mean_keypoints: 0.0,
         mean_candidates: 0.0,
-        mean_matches: 0.0,
         true_match_fraction: 0.0,
-        render_ms: 0.0,
-        frontend_ms: 0.0,
-        match_ms: 0.0,
-        steps_per_second: 0.0,
         wall_time_s: 0.0,
     };
+    let pictures = pixel.keep_every.map(|_| SearchPictures {
+        fixed_frame: fixed_frame.clone(),
+        patch_radius_px: radius_px,
+        pattern: pattern.positions.clone(),
+        kept: Vec::new(),
+    });
     let mut sensing = PixelSensing {
         scene,
         source,
@@ -866,6 +963,10 @@ pub(crate) fn run(
         match_ms: 0.0,
         true_match_px: c.true_match_px,
         started,
+        keep_every: pixel.keep_every,
+        pictures,
+        last_view: None,
+        picture_ms: 0.0,
     };
     // The candidates are already between the patch's extremal epipolar lines: the law's band
     // (around the pick's line) is the whole image.

@@ -11,10 +11,13 @@
 //! looks away from it (see [`mobile_start`]). Both sensing modes draw the same world and the same start
 //! from a seed.
 
+use std::time::Instant;
+
 use nalgebra::{Isometry3, Point3, Vector2, Vector3, Vector6};
 
 use super::clutter::{match_view, ClutterConfig, ClutterScene, MatcherConfig};
 use super::free_camera::{fixed_wide_camera, FreeCamera};
+use super::manip_pictures::SearchPictures;
 use super::search_pixels::{SearchPixelConfig, SearchPixelFigures};
 use crate::control::bayes_depth::{DepthLikelihood, DepthStop};
 use crate::control::epipolar_search::{
@@ -114,7 +117,9 @@ pub struct SearchSummary {
     pub backend: String,
     /// The mobile camera's image size.
     pub image_size: [u32; 2],
-    /// Mean matches handed to the law per view it chained.
+    /// Points mode: mean matches handed to (and used by) the law per view it chained. Pixel
+    /// mode: mean matches the matcher made along the line per mobile frame (candidates in the
+    /// band matched to the pattern); those the law accepted are `mean_inliers`.
     pub mean_matches: f64,
     pub depth_estimate_m: f64,
     /// Depth along the final segment of what the search looks for: the object's centre in
@@ -146,8 +151,10 @@ pub struct SearchSummary {
     /// The final search segment's end points (world frame).
     pub segment_near_point_m: [f64; 3],
     pub segment_far_point_m: [f64; 3],
-    /// Pixel mode's figures (image sizes, matches, timings, noise).
-    #[serde(skip_serializing_if = "Option::is_none")]
+    /// Pixel mode's figures at the top level: the rest of the keys every pixel-mode summary
+    /// has (`steps_per_second`, `mean_inliers`, `frames_rendered`, `stage_ms`) and this
+    /// scenario's own; absent in points mode.
+    #[serde(flatten)]
     pub pixels: Option<SearchPixelFigures>,
 }
 
@@ -157,6 +164,8 @@ pub struct SearchRun {
     /// Posterior after each view (views × bins).
     pub posterior_history: Vec<Vec<f64>>,
     pub summary: SearchSummary,
+    /// Pixel mode with `keep_every`: the kept steps' views, for pictures.
+    pub pictures: Option<SearchPictures>,
 }
 
 fn phase_name(p: SearchPhase) -> &'static str {
@@ -326,8 +335,33 @@ pub(crate) trait SearchSensing {
     fn execute(&mut self, screw: &Vector6<f64>) -> Vector6<f64> {
         *screw
     }
-    /// Pixel mode's figures.
-    fn figures(&self, _steps: usize) -> Option<SearchPixelFigures> {
+    /// Step `k` is over (`last`: the run's last step); `mobile` is the pose the step saw.
+    fn step_done(
+        &mut self,
+        _k: usize,
+        _mobile: &PosedCamera,
+        _pick: [f64; 2],
+        _phase: &'static str,
+        _last: bool,
+    ) -> Result<()> {
+        Ok(())
+    }
+    /// The steps kept for pictures.
+    fn take_pictures(&mut self) -> Option<SearchPictures> {
+        None
+    }
+    /// Pixel mode: the matcher's matches per frame (the summary's `mean_matches`).
+    fn matches_per_frame(&self) -> Option<f64> {
+        None
+    }
+    /// Pixel mode's figures, given the law's total milliseconds and its accepted matches per
+    /// view.
+    fn figures(
+        &self,
+        _steps: usize,
+        _control_ms: f64,
+        _accepted_per_view: f64,
+    ) -> Option<SearchPixelFigures> {
         None
     }
     fn sensing(&self) -> &'static str {
@@ -484,6 +518,7 @@ pub(crate) fn run_loop(
     let mut matches_total = 0usize;
     let mut last_pick = first;
     let mut final_phase = SearchPhase::Centring;
+    let mut control_ms = 0.0;
     for k in 0..n_steps {
         let t = k as f64 * s.dt_s;
         let pick = match s.picked_px {
@@ -504,24 +539,34 @@ pub(crate) fn run_loop(
         last_pick = pick;
         let posed = camera.posed();
         let obs = |matches_px| observation(&posed, pick, matches_px, s.dt_s);
+        // The law's time: the step's, less the sensing's (timed there).
+        let step_started = Instant::now();
+        let mut view_ms = 0.0;
+        let mut timed_view = |sensing: &mut dyn SearchSensing| {
+            let t = Instant::now();
+            let matches = sensing.view(k, &posed, pick);
+            view_ms += t.elapsed().as_secs_f64() * 1e3;
+            matches
+        };
         // The law chains a view once it scans (which may start this step): only those views
         // are matched. A centring step is tried on a copy of the law first.
         let out: SearchOutput = if law.phase() == SearchPhase::Centring {
             let mut trial = law.clone();
             let out = trial.step(&obs(&[]))?;
             if out.view_used {
-                let matches = sensing.view(k, &posed, pick)?;
+                let matches = timed_view(sensing)?;
                 law.step(&obs(&matches))?
             } else {
                 law = trial;
                 out
             }
         } else if matches!(law.phase(), SearchPhase::Scanning { .. }) {
-            let matches = sensing.view(k, &posed, pick)?;
+            let matches = timed_view(sensing)?;
             law.step(&obs(&matches))?
         } else {
             law.step(&obs(&[]))?
         };
+        control_ms += step_started.elapsed().as_secs_f64() * 1e3 - view_ms;
         let e1 = Vector2::new(out.primary_error[0], out.primary_error[1]).norm();
         if out.view_used {
             views += 1;
@@ -560,7 +605,15 @@ pub(crate) fn run_loop(
             matches_used: out.matches_used,
         });
         final_phase = out.phase;
-        if matches!(out.phase, SearchPhase::Done { .. }) {
+        let done = matches!(out.phase, SearchPhase::Done { .. });
+        sensing.step_done(
+            k,
+            &posed,
+            pick,
+            phase_name(out.phase),
+            done || k + 1 == n_steps,
+        )?;
+        if done {
             break;
         }
         let executed = sensing.execute(&out.screw);
@@ -581,13 +634,14 @@ pub(crate) fn run_loop(
         .map(|(st, _)| (st.t_s, st.primary_error.ln()))
         .collect();
     let (slope, r2) = super::binocular_run::fit_line(&centring);
+    let accepted_per_view = matches_total as f64 / views.max(1) as f64;
     let summary = SearchSummary {
         scenario: "epipolar-line-search",
         seed: s.seed,
         sensing: sensing.sensing(),
         backend: sensing.backend(),
         image_size: [setup.mobile.width, setup.mobile.height],
-        mean_matches: matches_total as f64 / views.max(1) as f64,
+        mean_matches: sensing.matches_per_frame().unwrap_or(accepted_per_view),
         depth_estimate_m: estimate,
         true_depth_m: true_depth,
         depth_error_m: (estimate - true_depth).abs(),
@@ -609,11 +663,12 @@ pub(crate) fn run_loop(
         object_speed_m_s: s.object_speed_m_s,
         segment_near_point_m: [segment.near.x, segment.near.y, segment.near.z],
         segment_far_point_m: [segment.far.x, segment.far.y, segment.far.z],
-        pixels: sensing.figures(steps.len()),
+        pixels: sensing.figures(steps.len(), control_ms, accepted_per_view),
     };
     Ok(SearchRun {
         steps,
         posterior_history: law.history().to_vec(),
         summary,
+        pictures: sensing.take_pictures(),
     })
 }
