@@ -1109,7 +1109,7 @@ pub fn run_with_design(
         }
         if pixel
             .keep_every
-            .is_some_and(|every| k % every.max(1) == 0 || k + 1 == n_steps)
+            .is_some_and(|every| k.is_multiple_of(every.max(1)) || k + 1 == n_steps)
         {
             kept.push(BinocularKept {
                 step: k,

@@ -754,7 +754,7 @@ impl SearchSensing for PixelSensing {
     ) -> Result<()> {
         let keep = self
             .keep_every
-            .is_some_and(|every| k % every.max(1) == 0 || last);
+            .is_some_and(|every| k.is_multiple_of(every.max(1)) || last);
         if !keep || self.pictures.is_none() {
             return Ok(());
         }
