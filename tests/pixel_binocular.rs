@@ -107,19 +107,6 @@ fn default_start_converges_from_pixels() {
     assert!(s.convergence_rate_per_s > 0.5 && s.convergence_fit_r2 > 0.98);
 }
 
-/// The keys every pixel-mode summary has, at its top level.
-const PIXEL_KEYS: [&str; 9] = [
-    "sensing",
-    "backend",
-    "image_size",
-    "steps_per_second",
-    "mean_matches",
-    "mean_inliers",
-    "frames_rendered",
-    "stage_ms",
-    "converged",
-];
-
 /// A short run keeping every 5th step: the same steps as without pictures, the summary's
 /// pixel-mode keys at the top level without points mode's `fundamental_points`, and the
 /// pictures (both views side by side, first and last step among them) and the animation.
@@ -139,13 +126,7 @@ fn short_run_writes_pictures_and_pixel_keys() {
     assert!(plain.pictures.is_none());
     assert_eq!(format!("{:?}", plain.steps), format!("{:?}", run.steps));
     let json = serde_json::to_value(&run.summary).unwrap();
-    for key in PIXEL_KEYS {
-        assert!(json.get(key).is_some(), "no {key} in {json}");
-    }
-    for stage in ["render", "frontend", "estimate", "control"] {
-        assert!(json["stage_ms"][stage].as_f64().unwrap() >= 0.0, "{stage}");
-    }
-    assert_eq!(json["sensing"], "pixels");
+    common::assert_pixel_summary_keys(&json);
     assert_eq!(json["frames_rendered"], 60);
     for gone in [
         "fundamental_points",

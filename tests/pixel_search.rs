@@ -2,6 +2,8 @@
 //! object (a textured box) outside the mobile camera's view at the start, found by matching
 //! the fixed frame's patch descriptors along the epipolar line.
 
+mod common;
+
 use std::time::Instant;
 
 use episervo::sim::pixel_loop::ActuationNoise;
@@ -60,19 +62,6 @@ fn line(seed: u64, run: &SearchRun, seconds: f64) -> String {
 
 const HEADER: &str = "seed converged    true     est   error  angle0 objpx  patt  views  matches  true%   steps  wall s";
 
-/// The keys every pixel-mode summary has, at its top level.
-const PIXEL_KEYS: [&str; 9] = [
-    "sensing",
-    "backend",
-    "image_size",
-    "steps_per_second",
-    "mean_matches",
-    "mean_inliers",
-    "frames_rendered",
-    "stage_ms",
-    "converged",
-];
-
 /// Seed 1 on the CPU backend through `episervo simulate ... --sensing pixels --out DIR`: the
 /// object starts out of view (not one pixel of it in the first mobile frame), the search finds
 /// it and its depth within two bins; the summary has the pixel-mode keys at its top level
@@ -89,21 +78,10 @@ fn seed_1_finds_the_object_from_out_of_view() {
         .output()
         .unwrap();
     let seconds = t.elapsed().as_secs_f64();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let s: serde_json::Value = serde_json::from_slice(&out.stdout).expect("stdout is JSON");
+    let s = common::json_stdout(&out);
     println!("{s:#}\n{seconds:.1} s");
-    for key in PIXEL_KEYS {
-        assert!(s.get(key).is_some(), "no {key}");
-    }
-    for stage in ["render", "frontend", "estimate", "control"] {
-        assert!(s["stage_ms"][stage].as_f64().unwrap() >= 0.0, "{stage}");
-    }
+    common::assert_pixel_summary_keys(&s);
     assert!(s.get("pixels").is_none(), "pixel figures nested");
-    assert_eq!(s["sensing"], "pixels");
     assert_eq!(s["backend"], "cpu");
     assert_eq!(s["image_size"], serde_json::json!([320, 240]));
     assert!(s["mean_inliers"].as_f64().unwrap() <= s["mean_matches"].as_f64().unwrap());

@@ -34,3 +34,31 @@ pub fn json_stdout(out: &std::process::Output) -> serde_json::Value {
     );
     serde_json::from_slice(&out.stdout).expect("stdout is JSON")
 }
+
+/// Asserts that a pixel-mode summary has, at its top level, the keys every scenario's has
+/// (issue 9): `sensing` = "pixels", `backend`, `image_size`, `steps_per_second`,
+/// `mean_matches`, `mean_inliers`, `frames_rendered`, `stage_ms` with its four stages, and
+/// `converged`.
+pub fn assert_pixel_summary_keys(summary: &serde_json::Value) {
+    for key in [
+        "sensing",
+        "backend",
+        "image_size",
+        "steps_per_second",
+        "mean_matches",
+        "mean_inliers",
+        "frames_rendered",
+        "stage_ms",
+        "converged",
+    ] {
+        assert!(summary.get(key).is_some(), "no {key} in {summary}");
+    }
+    for stage in ["render", "frontend", "estimate", "control"] {
+        let ms = summary["stage_ms"][stage].as_f64();
+        assert!(
+            ms.is_some_and(|v| v >= 0.0),
+            "stage_ms.{stage} in {summary}"
+        );
+    }
+    assert_eq!(summary["sensing"], "pixels");
+}
