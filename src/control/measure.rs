@@ -31,6 +31,8 @@ pub fn epipoles(current: &[[f64; 2]], desired: &[[f64; 2]], seed: u64) -> Option
         lo_schedule: vec![2.0; 3],
         lo_samples: 4,
         final_schedule: vec![2.0; 6],
+        ml_cauchy_scale: None,
+        uncertainty: false,
         ..Default::default()
     };
     let two_view = geometry::estimate_fundamental(current, desired, &config).ok()?;
