@@ -44,7 +44,9 @@ use std::time::Instant;
 use image::GrayImage;
 use nalgebra::{Point3, Vector3, Vector4};
 
-use super::binocular_run::{draw_start, summarise, BinocularRun, BinocularScenario, BinocularStep};
+use super::binocular_run::{
+    draw_start, inject_camera_events, summarise, BinocularRun, BinocularScenario, BinocularStep,
+};
 use super::cartesian::CartesianRobot;
 use super::manip_pictures::{BinocularKept, BinocularPictures};
 use super::pixel_loop::{frame_noise_seed, StageMeans};
@@ -1096,17 +1098,7 @@ pub fn run_with_design(
                 targets[1].is_some()
             )));
         };
-        for (n, d) in ee.iter_mut().enumerate() {
-            if s.occlusion.is_some_and(|e| e.active(t_s, n)) {
-                *d = None;
-            }
-            if let (Some(e), Some(p)) = (s.wrong_detection, d.as_mut()) {
-                if e.active(t_s, n) {
-                    p[0] += 30.0;
-                    p[1] -= 20.0;
-                }
-            }
-        }
+        inject_camera_events(s, t_s, &mut ee);
         if pixel
             .keep_every
             .is_some_and(|every| k.is_multiple_of(every.max(1)) || k + 1 == n_steps)

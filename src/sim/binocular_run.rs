@@ -233,17 +233,7 @@ pub fn run_binocular(s: &BinocularScenario) -> Result<BinocularRun> {
         }
         let mut detections =
             [0, 1].map(|n| detect(&truth.cameras[n], &robot.position, s.noise_px, &mut rng));
-        for (n, d) in detections.iter_mut().enumerate() {
-            if s.occlusion.is_some_and(|e| e.active(t, n)) {
-                *d = None;
-            }
-            if let (Some(e), Some(p)) = (s.wrong_detection, d.as_mut()) {
-                if e.active(t, n) {
-                    p[0] += 30.0;
-                    p[1] -= 20.0;
-                }
-            }
-        }
+        inject_camera_events(s, t, &mut detections);
         let cmd = servo.command(detections, &target);
         let u: Vector3<f64> = cmd.velocity_m_s;
         steps.push(BinocularStep {
@@ -273,6 +263,26 @@ pub fn run_binocular(s: &BinocularScenario) -> Result<BinocularRun> {
         summary,
         pictures: None,
     })
+}
+
+/// The scenario's camera events at time `t_s`: an occluded camera loses its end-effector
+/// detection, a wrong one moves it by (+30, −20) px. Both sensing modes apply them the same way.
+pub(crate) fn inject_camera_events(
+    s: &BinocularScenario,
+    t_s: f64,
+    detections: &mut [Option<[f64; 2]>; 2],
+) {
+    for (n, d) in detections.iter_mut().enumerate() {
+        if s.occlusion.is_some_and(|e| e.active(t_s, n)) {
+            *d = None;
+        }
+        if let (Some(e), Some(p)) = (s.wrong_detection, d.as_mut()) {
+            if e.active(t_s, n) {
+                p[0] += 30.0;
+                p[1] -= 20.0;
+            }
+        }
+    }
 }
 
 /// The summary of a run (points mode; pixel mode adds its figures).

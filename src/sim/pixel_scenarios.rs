@@ -249,20 +249,16 @@ pub const NONHOLONOMIC_MAX_BACKUP_M: f64 = 12.5;
 /// step 2, where the law turns the robot up to 38° to reach the goal's optical axis).
 pub const NONHOLONOMIC_MIN_IN_VIEW_ON_PATH: f64 = 0.35;
 
-/// The path paper 000's law takes from `start` with exact measurements (points mode on the
-/// hall's region, unbounded field of view): its farthest distance behind the goal. The law's
-/// second step backs the robot up (its desired-epipole output f·x/z shrinks fastest by
-/// growing |z|), by 2–5 times the start's distance; a pixel-mode start is served only if
-/// that path keeps the scene matchable.
-pub fn nonholonomic_predicted_backup_m(start: &PlanarPose, seed: u64) -> Result<f64> {
-    Ok(nonholonomic_predicted_path(start, seed)?
-        .iter()
-        .map(|p| -p.z_m)
-        .fold(0.0, f64::max))
+/// How far behind the goal (m) a path goes at its farthest.
+pub fn farthest_backup_m(path: &[PlanarPose]) -> f64 {
+    path.iter().map(|p| -p.z_m).fold(0.0, f64::max)
 }
 
-/// The poses of the path paper 000's law takes from `start` with exact measurements (see
-/// [`nonholonomic_predicted_backup_m`]), one per control step.
+/// The poses, one per control step, of the path paper 000's law takes from `start` with exact
+/// measurements (points mode on the hall's region, unbounded field of view). The law's second
+/// step backs the robot up (its desired-epipole output f·x/z shrinks fastest by growing |z|),
+/// by 2–5 times the start's distance; a pixel-mode start is served only if that path keeps
+/// the scene matchable ([`check_nonholonomic_path`]).
 pub fn nonholonomic_predicted_path(start: &PlanarPose, seed: u64) -> Result<Vec<PlanarPose>> {
     use super::projection::SensorModel;
     use super::runner::{run_closed_loop, LoopConfig};
@@ -298,7 +294,7 @@ pub fn check_nonholonomic_path(
     camera: &PinholeCamera,
 ) -> Result<()> {
     let path = nonholonomic_predicted_path(start, seed)?;
-    let backup = path.iter().map(|p| -p.z_m).fold(0.0, f64::max);
+    let backup = farthest_backup_m(&path);
     let (worst, at) = path
         .iter()
         .enumerate()
