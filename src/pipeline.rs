@@ -218,6 +218,24 @@ impl ServoPipeline {
         Ok((report, frame))
     }
 
+    /// One control step on correspondences the caller found itself: identified markers (LEDs,
+    /// fiducial corners) or its own tracker, with no front end. The estimator and the law run
+    /// as after a front end; with `inliers_only` off the law sees every correspondence.
+    pub fn step_correspondences(
+        &mut self,
+        matches: Vec<Match>,
+        (width, height): (u32, u32),
+        dt_s: f64,
+    ) -> Result<StepReport> {
+        if width == 0 || height == 0 {
+            return Err(Error::InvalidInput(format!(
+                "frame size must be positive, got {width}×{height}"
+            )));
+        }
+        check_period(dt_s)?;
+        self.decide(matches, (width, height), 0.0, dt_s)
+    }
+
     /// A step without a frame (dropped, or too late): the robot holds still.
     pub fn step_without_frame(&mut self, dt_s: f64) -> StepReport {
         self.steps += 1;
@@ -244,12 +262,7 @@ impl ServoPipeline {
                 goal.0, goal.1
             )));
         }
-        if !(dt_s.is_finite() && dt_s > 0.0) {
-            return Err(Error::InvalidInput(format!(
-                "control period must be > 0 s, got {dt_s}"
-            )));
-        }
-        Ok(())
+        check_period(dt_s)
     }
 
     fn decide(
@@ -351,4 +364,13 @@ impl ServoPipeline {
             timings,
         }
     }
+}
+
+fn check_period(dt_s: f64) -> Result<()> {
+    if !(dt_s.is_finite() && dt_s > 0.0) {
+        return Err(Error::InvalidInput(format!(
+            "control period must be > 0 s, got {dt_s}"
+        )));
+    }
+    Ok(())
 }

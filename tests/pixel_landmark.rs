@@ -1,15 +1,18 @@
-//! `landmark-fov` in pixel mode (issue 9): the law of paper 004 closed through rendered
-//! frames, the front end's matches and the homography only.
+//! `landmark-fov` in pixel mode (issue 9): the law of the landmark-in-view paper closed through
+//! rendered frames only. Two landmarks: the paper's four LEDs (the default: found by their
+//! brightness in each frame), and a textured square matched by the front end (homography of
+//! its matches), which serves only starts near the goal's line of sight.
 //!
 //! `cargo test --test pixel_landmark -- --nocapture` runs the fast checks;
-//! `cargo test --release --test pixel_landmark -- --ignored --nocapture` prints the sweep over
-//! seeded starts and the measurements behind the region pixel mode serves.
+//! `cargo test --release --test pixel_landmark -- --ignored --nocapture` prints the sweeps over
+//! seeded starts and the measurements behind the region the textured landmark serves.
 
 use std::time::Instant;
 
 use episervo::geometry::estimate_homography;
 use episervo::pipeline::PipelineConfig;
 use episervo::render::RenderOptions;
+use episervo::sim::landmark_leds::{self, led_camera, led_scene, seeded_led_start};
 use episervo::sim::landmark_pixels::{
     self, landmark_scene, pixel_camera, pixel_start, seeded_pixel_start, PIXEL_CELL_M,
     PIXEL_LANDMARK_SIDE_M,
@@ -46,7 +49,14 @@ fn pixels(noisy: bool) -> PixelOptions {
     }
 }
 
+/// The textured landmark, matched by the front end.
 fn run(start: PlanarPose, seed: u64, noisy: bool) -> ScenarioRun {
+    landmark_pixels::run(&options(start, seed), &pixels(noisy))
+        .expect("pixel-mode landmark-fov on the textured landmark runs")
+}
+
+/// The LED landmark: what `episervo simulate landmark-fov --sensing pixels` runs.
+fn run_leds(start: PlanarPose, seed: u64, noisy: bool) -> ScenarioRun {
     pixel_scenarios::run("landmark-fov", &options(start, seed), &pixels(noisy))
         .expect("pixel-mode landmark-fov runs")
 }
@@ -75,6 +85,77 @@ fn describe(run: &ScenarioRun) -> String {
         s.min_image_margin_px,
         s.steps_per_second
     )
+}
+
+#[test]
+fn converges_from_the_papers_start_on_its_four_leds() {
+    let started = Instant::now();
+    let run = run_leds(paper_start(), 1, false);
+    let seconds = started.elapsed().as_secs_f64();
+    println!("paper's start, LEDs: {} in {seconds:.1} s", describe(&run));
+    assert!(converged_within_limits(&run), "{}", describe(&run));
+    assert_eq!(run.summary.held_steps, 0, "{}", describe(&run));
+    // The paper's sequence: rotate and back up along the T-curves, rotate, drive forward,
+    // then the radial line and the image feedback.
+    for mode in [
+        "1 rotate to back edge",
+        "2 drive backward",
+        "3 rotate to forward edge",
+        "4 drive forward",
+        "5 radial",
+        "5b image feedback",
+    ] {
+        assert!(
+            run.summary
+                .phase_durations_s
+                .get(mode)
+                .is_some_and(|t| *t > 0.0),
+            "mode {mode} never ran: {:?}",
+            run.summary.phase_durations_s
+        );
+    }
+}
+
+#[test]
+fn leds_are_found_where_they_project_along_the_papers_path() {
+    // Every LED found within 0.6 px of its centre's projection from poses spread over the
+    // annulus, clean and with σ 2 grey noise.
+    let camera = led_camera(320, 240).unwrap();
+    let scene = led_scene().unwrap();
+    let mut worst: f64 = 0.0;
+    for seed in 1..=12 {
+        let pose = seeded_led_start(seed, 320, 240).unwrap();
+        for noise in [0.0, 2.0] {
+            let options = RenderOptions {
+                noise_sigma: noise,
+                noise_seed: seed,
+                ..RenderOptions::default()
+            };
+            let frame = render_view(&scene.render, &camera, &pose, &options).unwrap();
+            let found = landmark_leds::detect_leds(&frame);
+            for (i, &p) in scene.landmarks.points.iter().enumerate() {
+                let truth = camera.project(pose.camera_from_world(p)).unwrap();
+                let got = found[i].unwrap_or_else(|| panic!("seed {seed}: LED {i} not found"));
+                worst = worst.max((got[0] - truth[0]).hypot(got[1] - truth[1]));
+            }
+        }
+    }
+    println!("worst LED centroid error over 24 frames: {worst:.3} px");
+    assert!(worst < 0.6, "worst LED centroid error {worst:.3} px");
+}
+
+#[test]
+fn led_starts_without_the_leds_in_view_are_refused() {
+    let (r, theta) = polar_of(&paper_start());
+    let away = pose_from_polar(r, theta, theta + 1.0);
+    let message = match pixel_scenarios::run("landmark-fov", &options(away, 1), &pixels(false)) {
+        Ok(run) => panic!("start {away:?} was accepted: {}", describe(&run)),
+        Err(e) => e.to_string(),
+    };
+    assert!(
+        message.contains("not entirely in the image") || message.contains("four LEDs"),
+        "{message}"
+    );
 }
 
 #[test]
@@ -118,11 +199,8 @@ fn converges_from_the_pixel_start_with_the_papers_modes() {
 
 #[test]
 fn starts_the_camera_cannot_serve_are_refused_with_the_reason() {
-    let refused = |start: PlanarPose| match pixel_scenarios::run(
-        "landmark-fov",
-        &options(start, 1),
-        &pixels(false),
-    ) {
+    let refused = |start: PlanarPose| match landmark_pixels::run(&options(start, 1), &pixels(false))
+    {
         Ok(run) => panic!("start {start:?} was accepted: {}", describe(&run)),
         Err(e) => e.to_string(),
     };
@@ -203,6 +281,52 @@ fn sweep_seeded_pixel_starts_report() {
                 s.steps,
                 s.mean_matches,
                 s.mean_inliers.unwrap_or(f64::NAN),
+                s.held_steps,
+                s.min_image_margin_px,
+                s.steps_per_second
+            );
+            if !converged_within_limits(&run) {
+                failures.push(format!("{name} (noise {noisy}): {}", describe(&run)));
+            }
+        }
+    }
+    assert!(failures.is_empty(), "{failures:#?}");
+}
+
+/// The LED sweep (≈ 1 min in release): the paper's start and seeds 1..=11 of the points
+/// mode's seeded starts (those with the four LEDs in view), clean and with image noise σ 2
+/// grey levels plus 2 % actuation noise.
+#[test]
+#[ignore]
+fn sweep_led_starts_report() {
+    let mut starts: Vec<(String, PlanarPose)> = vec![("paper's start".into(), paper_start())];
+    for seed in 1..=11 {
+        starts.push((
+            format!("seed {seed}"),
+            seeded_led_start(seed, 320, 240).unwrap(),
+        ));
+    }
+    println!(
+        "| start | r (m) | θ (°) | ψ (°) | noise | converged | final (m) | final (°) | steps | \
+         held | margin (px) | steps/s |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut failures = Vec::new();
+    for noisy in [false, true] {
+        for (k, (name, start)) in starts.iter().enumerate() {
+            let run = run_leds(*start, k as u64 + 1, noisy);
+            let s = &run.summary;
+            let (r, theta) = polar_of(start);
+            println!(
+                "| {name} | {r:.2} | {:.1} | {:.1} | {} | {} | {:.4} | {:.3} | {} | {} | {:.1} | \
+                 {:.0} |",
+                theta.to_degrees(),
+                start.heading_rad.to_degrees(),
+                if noisy { "2 grey, 2 %" } else { "none" },
+                s.converged,
+                s.final_position_error_m,
+                s.final_heading_error_deg,
+                s.steps,
                 s.held_steps,
                 s.min_image_margin_px,
                 s.steps_per_second

@@ -291,6 +291,14 @@ fn simulate_options_are_validated_or_refused_for_each_scenario() {
             &["landmark-fov", "--image-noise", "2"],
             &["--sensing pixels"],
         ),
+        (
+            &["landmark-fov", "--landmark", "texture"],
+            &["--landmark", "--sensing pixels"],
+        ),
+        (
+            &["auto-epipolar", "--sensing", "pixels", "--landmark", "leds"],
+            &["--landmark", "does not apply"],
+        ),
     ];
     for (args, expected) in cases {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))

@@ -5,7 +5,7 @@ use std::path::PathBuf;
 use episervo::sim::manip_scenarios::MANIP_SCENARIOS;
 use episervo::sim::outputs::OutputDir;
 use episervo::sim::pixel_loop::ActuationNoise;
-use episervo::sim::pixel_scenarios::{self, PixelOptions};
+use episervo::sim::pixel_scenarios::{self, PixelLandmark, PixelOptions};
 use episervo::sim::pose::PlanarPose;
 use episervo::sim::scenario::{self, ScenarioOptions, SCENARIOS};
 use episervo::vision::frontend::Backend;
@@ -68,9 +68,20 @@ pub struct SimulateArgs {
     /// Pixel mode: relative speed error per step (σ, e.g. 0.02 for 2 %) plus heading drift.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     actuation_noise: f64,
+    /// landmark-fov, pixel mode: `leds` (the paper's four LEDs, found by brightness; the
+    /// default) or `texture` (a textured square matched by the front end; starts near the
+    /// goal's line of sight only).
+    #[arg(long, value_enum)]
+    landmark: Option<LandmarkArg>,
     /// Pixel mode with --out: keep every Nth frame for the pictures and the animation (default 5).
     #[arg(long, value_name = "N")]
     picture_every: Option<usize>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum LandmarkArg {
+    Leds,
+    Texture,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
@@ -91,6 +102,10 @@ fn pixel_options(args: &SimulateArgs) -> Result<PixelOptions> {
             relative_sigma: args.actuation_noise,
         },
         keep_every: args.out.as_ref().map(|_| args.picture_every.unwrap_or(5)),
+        landmark: match args.landmark {
+            Some(LandmarkArg::Texture) => PixelLandmark::Texture,
+            Some(LandmarkArg::Leds) | None => PixelLandmark::Leds,
+        },
     };
     pixel.validate()?;
     Ok(pixel)
@@ -117,6 +132,7 @@ fn check_mode_options(args: &SimulateArgs) -> Result<()> {
         ("--image-noise", args.image_noise != 0.0),
         ("--actuation-noise", args.actuation_noise != 0.0),
         ("--picture-every", args.picture_every.is_some()),
+        ("--landmark", args.landmark.is_some()),
     ];
     match args.sensing {
         Sensing::Points => {
@@ -239,6 +255,9 @@ fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
             "--object-speed",
             "only epipolar-line-search has a moving object",
         );
+    }
+    if name != "landmark-fov" && args.landmark.is_some() {
+        return refuse("--landmark", "only landmark-fov servos on a landmark");
     }
     if search && args.start.is_some() {
         return refuse("--start", "the arm's start is seeded (use --seed)");

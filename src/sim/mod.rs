@@ -5,6 +5,7 @@
 //! is parallel to the goal's, and a positive heading turns the optical axis toward +x.
 
 pub mod holonomic;
+pub mod landmark_leds;
 pub mod landmark_pixels;
 pub mod landmark_run;
 pub mod outputs;

@@ -45,7 +45,7 @@ impl ActuationNoise {
     }
 }
 
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct PixelLoopConfig {
     pub base: Base,
     pub control_rate_hz: f64,
@@ -59,6 +59,31 @@ pub struct PixelLoopConfig {
     pub max_held_steps: usize,
     /// Keep the frame and its matches of every this many steps (and the last), for pictures.
     pub keep_every: Option<usize>,
+    /// Correspondences from identified markers found in each frame instead of the front end.
+    pub markers: Option<MarkerDetector>,
+}
+
+/// Finds a scene's identified markers in a frame: entry i is marker i's pixel, `None` where
+/// it is not found (occluded, out of view, or not told apart from another).
+pub type MarkerDetector = fn(&GrayImage) -> Vec<Option<[f64; 2]>>;
+
+/// The correspondences of the markers found in both frames, marker i as match i's indices.
+pub fn marker_matches(current: &[Option<[f64; 2]>], goal: &[Option<[f64; 2]>]) -> Vec<Match> {
+    current
+        .iter()
+        .zip(goal)
+        .enumerate()
+        .filter_map(|(i, (c, g))| {
+            let (c, g) = ((*c)?, (*g)?);
+            Some(Match {
+                current: c,
+                desired: g,
+                distance: 0,
+                current_index: i as u32,
+                desired_index: i as u32,
+            })
+        })
+        .collect()
 }
 
 /// A frame kept for pictures, with what the pipeline made of it.
@@ -152,7 +177,25 @@ pub fn run_pixel_loop(
         ..config.render
     };
     let goal_frame = render_view(scene, camera, &goal, &frame_options(u64::MAX))?;
-    pipeline.set_goal(&goal_frame)?;
+    let goal_markers = match config.markers {
+        Some(detect) => {
+            let found = detect(&goal_frame);
+            let missing = found.iter().filter(|m| m.is_none()).count();
+            if missing > 0 || found.is_empty() {
+                return Err(Error::InvalidInput(format!(
+                    "the goal frame shows {} of the scene's {} markers: every marker must be \
+                     found in the goal view",
+                    found.len() - missing,
+                    found.len()
+                )));
+            }
+            found
+        }
+        None => {
+            pipeline.set_goal(&goal_frame)?;
+            Vec::new()
+        }
+    };
     let mut source = match pipeline.gpu_context() {
         Some(ctx) => FrameSource::Gpu(Box::new(GpuRenderer::new(ctx)?)),
         None => FrameSource::Cpu,
@@ -175,13 +218,29 @@ pub fn run_pixel_loop(
         let render_camera = planar_render_camera(camera, &pose)?;
         let options = frame_options(k as u64);
         let render_start = Instant::now();
-        let (report, frame) = match &mut source {
-            FrameSource::Cpu => {
+        let (report, frame) = match (&mut source, config.markers) {
+            (source, Some(detect)) => {
+                let frame = match source {
+                    FrameSource::Cpu => render_cpu(scene, &render_camera, &options)?,
+                    FrameSource::Gpu(renderer) => {
+                        renderer.render(scene, &render_camera, &options)?
+                    }
+                };
+                sums.render += render_start.elapsed().as_secs_f64() * 1e3;
+                let detect_start = Instant::now();
+                let matches = marker_matches(&detect(&frame), &goal_markers);
+                let detect_ms = detect_start.elapsed().as_secs_f64() * 1e3;
+                let mut report =
+                    pipeline.step_correspondences(matches, (camera.width, camera.height), dt)?;
+                report.timings.frontend_ms = detect_ms;
+                (report, frame)
+            }
+            (FrameSource::Cpu, None) => {
                 let frame = render_cpu(scene, &render_camera, &options)?;
                 sums.render += render_start.elapsed().as_secs_f64() * 1e3;
                 (pipeline.step(&frame, dt)?, frame)
             }
-            FrameSource::Gpu(renderer) => {
+            (FrameSource::Gpu(renderer), None) => {
                 // Rendering is recorded into the front end's submission: its GPU time is part
                 // of the front end's; only the recording time counts as render here.
                 let mut render_ms = 0.0;

@@ -33,6 +33,21 @@ pub struct PixelOptions {
     pub actuation: ActuationNoise,
     /// Keep every this many frames for pictures and the animation.
     pub keep_every: Option<usize>,
+    /// `landmark-fov`: which landmark is rendered and how it is seen.
+    pub landmark: PixelLandmark,
+}
+
+/// The landmark `landmark-fov` servos on in pixel mode.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[serde(rename_all = "lowercase")]
+pub enum PixelLandmark {
+    /// The paper's: four LEDs, found by brightness in each frame (`landmark_leds`); serves the
+    /// points mode's whole workspace, the paper's start included.
+    #[default]
+    Leds,
+    /// A textured square on the floor matched by the front end (`landmark_pixels`); serves
+    /// only starts near the goal's line of sight.
+    Texture,
 }
 
 impl Default for PixelOptions {
@@ -44,6 +59,7 @@ impl Default for PixelOptions {
             image_noise_grey: 0.0,
             actuation: ActuationNoise::default(),
             keep_every: None,
+            landmark: PixelLandmark::Leds,
         }
     }
 }
@@ -408,6 +424,7 @@ pub(crate) fn loop_config(
         actuation: pixel.actuation,
         max_held_steps: (2.0 * rate_hz).ceil() as usize,
         keep_every: pixel.keep_every,
+        markers: None,
     }
 }
 
@@ -424,7 +441,10 @@ pub fn run(name: &str, options: &ScenarioOptions, pixel: &PixelOptions) -> Resul
     let mut run = match name {
         "nonholonomic-epipole" => run_nonholonomic(options, pixel)?,
         "auto-epipolar" => run_auto_epipolar(options, pixel)?,
-        "landmark-fov" => super::landmark_pixels::run(options, pixel)?,
+        "landmark-fov" => match pixel.landmark {
+            PixelLandmark::Leds => super::landmark_leds::run(options, pixel)?,
+            PixelLandmark::Texture => super::landmark_pixels::run(options, pixel)?,
+        },
         _ => {
             return Err(Error::InvalidInput(format!(
                 "scenario {name:?} has no pixel mode yet"
