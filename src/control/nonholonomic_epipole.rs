@@ -86,6 +86,16 @@ pub struct NonholonomicEpipoleGains {
     pub desired_epipole_filter: f64,
     /// |y1| (px) below which the decoupling matrix is inverted with damping.
     pub singular_band_px: f64,
+    /// Gate on a new epipole measurement (steps 2 and 3): one that moves either epipole by
+    /// more than `epipole_gate_focal`·f + `epipole_gate_relative`·|filtered value| is taken for
+    /// a wrong F (few inliers, a scene leaving the view: 2000 px off where the filter held
+    /// −110) and skipped; the law acts on the filtered values meanwhile.
+    pub epipole_gate_focal: f64,
+    /// See `epipole_gate_focal`.
+    pub epipole_gate_relative: f64,
+    /// After this many skipped measurements in a row the filter restarts from the new one
+    /// (the epipoles really moved).
+    pub epipole_gate_patience: u32,
     /// Step 3: forward speed per unit of relative image-size error (m/s).
     pub translation_gain: f64,
     /// Step 3 ends when |1 − current size / desired size| is below this for a few steps.
@@ -118,6 +128,9 @@ impl Default for NonholonomicEpipoleGains {
             epipole_filter: 0.3,
             desired_epipole_filter: 0.1,
             singular_band_px: 3.0,
+            epipole_gate_focal: 0.4,
+            epipole_gate_relative: 0.75,
+            epipole_gate_patience: 5,
             translation_gain: 2.0,
             scale_tolerance: 0.002,
             axis_heading_gain: 0.5,
@@ -148,6 +161,8 @@ impl NonholonomicEpipoleGains {
             ("epipole_filter", self.epipole_filter),
             ("desired_epipole_filter", self.desired_epipole_filter),
             ("singular_band_px", self.singular_band_px),
+            ("epipole_gate_focal", self.epipole_gate_focal),
+            ("epipole_gate_relative", self.epipole_gate_relative),
             ("translation_gain", self.translation_gain),
             ("scale_tolerance", self.scale_tolerance),
             ("axis_heading_gain", self.axis_heading_gain),
@@ -235,6 +250,8 @@ pub struct NonholonomicEpipole {
     step: Step,
     size_error: Option<f64>,
     last_epipoles: Option<(f64, f64)>,
+    /// Epipole measurements skipped in a row by the gate.
+    gated_in_a_row: u32,
     steps_taken: u64,
     seed: u64,
 }
@@ -258,6 +275,7 @@ impl NonholonomicEpipole {
             step: Step::Rotate { settled: 0 },
             size_error: None,
             last_epipoles: None,
+            gated_in_a_row: 0,
             steps_taken: 0,
             seed,
         }
@@ -304,9 +322,23 @@ impl Controller for NonholonomicEpipole {
         };
         if let Some((y1, y2)) = measured {
             let (a1, a2) = (g.epipole_filter, g.desired_epipole_filter);
+            let gate = |y: f64, p: f64| {
+                (y - p).abs() > g.epipole_gate_focal * f + g.epipole_gate_relative * p.abs()
+            };
             let filtered = match (self.step, self.last_epipoles) {
                 (Step::Epipoles { .. } | Step::Translate { .. }, Some((p1, p2))) => {
-                    (p1 + a1 * (y1 - p1), p2 + a2 * (y2 - p2))
+                    if (gate(y1, p1) || gate(y2, p2))
+                        && self.gated_in_a_row < g.epipole_gate_patience
+                    {
+                        self.gated_in_a_row += 1;
+                        (p1, p2)
+                    } else if self.gated_in_a_row >= g.epipole_gate_patience {
+                        self.gated_in_a_row = 0;
+                        (y1, y2)
+                    } else {
+                        self.gated_in_a_row = 0;
+                        (p1 + a1 * (y1 - p1), p2 + a2 * (y2 - p2))
+                    }
                 }
                 _ => (y1, y2),
             };
@@ -315,6 +347,7 @@ impl Controller for NonholonomicEpipole {
             signals.push(("epipole_desired_x_px", y2));
             signals.push(("epipole_current_filtered_px", filtered.0));
             signals.push(("epipole_desired_filtered_px", filtered.1));
+            signals.push(("epipole_gated", f64::from(self.gated_in_a_row)));
         }
         let mut command = Command::ZERO;
         let size = (obs.image_width, obs.image_height);
@@ -535,5 +568,60 @@ mod tests {
             },
         );
         assert!(open[0].abs() > 0.08, "open loop: {open:?}");
+    }
+
+    /// One step-2 frame whose correspondences are scrambled (a wrong F, as a scene leaving the
+    /// view gives) moves neither filtered epipole nor the command; a lasting change is taken
+    /// after `epipole_gate_patience` frames.
+    #[test]
+    fn a_wild_epipole_measurement_is_gated() {
+        let camera = PinholeCamera::new(500.0, 500.0, 319.5, 239.5, 640, 480).unwrap();
+        let points: Vec<[f64; 3]> = (0..60)
+            .map(|i| {
+                let u = (i as f64 * 0.618_034).fract();
+                let v = (i as f64 * 0.414_214).fract();
+                let w = (i as f64 * 0.732_051).fract();
+                [6.0 * u - 3.0, 3.0 * v - 1.5, 3.0 + 6.0 * w]
+            })
+            .collect();
+        let pose = [1.0, -3.0, 10f64.to_radians()];
+        let mut law =
+            NonholonomicEpipole::new(NonholonomicEpipoleGains::default(), camera, 3).unwrap();
+        law.step = Step::Epipoles {
+            start_s: 0.0,
+            y1_0: 0.0,
+            y2_0: 0.0,
+        };
+        let clean = observe(&points, &camera, pose, 0.1);
+        law.step(&clean, 0.1).unwrap();
+        let before = law.last_epipoles.unwrap();
+        let reference = law.clone().step(&clean, 0.1).unwrap().command;
+        // The current view paired with a view 2 m to its side: a consistent F whose epipoles
+        // are thousands of pixels out.
+        let phi = pose[2];
+        let aside = [
+            pose[0] + 2.0 * phi.cos() + 0.05 * phi.sin(),
+            pose[1] - 2.0 * phi.sin() + 0.05 * phi.cos(),
+            phi,
+        ];
+        let mut wild = clean.clone();
+        wild.desired = observe(&points, &camera, aside, 0.1).current;
+        let gated = law.step(&wild, 0.1).unwrap().command;
+        assert_eq!(law.gated_in_a_row, 1, "the wild frame was not gated");
+        assert_eq!(
+            law.last_epipoles,
+            Some(before),
+            "the wild frame moved the filter"
+        );
+        assert!(
+            (gated.forward_mps - reference.forward_mps).abs() < 1e-9
+                && (gated.yaw_rate_rps - reference.yaw_rate_rps).abs() < 1e-9,
+            "gated {gated:?}, clean {reference:?}"
+        );
+        // A lasting change: after the patience runs out the filter restarts from it.
+        for _ in 0..law.gains.epipole_gate_patience {
+            law.step(&wild, 0.1).unwrap();
+        }
+        assert_ne!(law.last_epipoles, Some(before));
     }
 }
