@@ -58,6 +58,8 @@ impl Default for PipelineConfig {
                 lo_samples: 4,
                 final_schedule: vec![2.0; 4],
                 ml_iterations: 0,
+                // No law uses the epipoles' covariance; a caller who logs it turns it on.
+                uncertainty: false,
                 ..RansacConfig::default()
             },
             inliers_only: true,

@@ -171,21 +171,21 @@ pub fn auto_epipolar_scene(seed: u64) -> Result<PixelScene> {
     let mut scene = PixelScene::new(RenderScene::new(128));
     let mut rng = SimRng::new(seed ^ 0xA070_B0C5);
     for i in 0..7u32 {
-        let z = rng.range(1.2, 3.0);
+        let z = rng.range(1.4, 2.6);
         let half = [
             rng.range(0.04, 0.08) * z,
             rng.range(0.06, 0.12) * z,
             rng.range(0.05, 0.15),
         ];
         let centre = [rng.range(-0.12, 0.12) * z, rng.range(-0.12, 0.12) * z, z];
-        let yaw = rng.range(-0.7, 0.7);
+        let yaw = rng.range(-0.5, 0.5);
         push_box(
             &mut scene,
             centre,
             half,
             yaw,
             (seed as u32) ^ (i * 104_729 + 3),
-            0.012 * z,
+            0.02 * z,
         )?;
     }
     Ok(scene)
