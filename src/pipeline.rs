@@ -280,26 +280,15 @@ impl ServoPipeline {
         let start = Instant::now();
         let current: Vec<[f64; 2]> = matches.iter().map(|m| m.current).collect();
         let desired: Vec<[f64; 2]> = matches.iter().map(|m| m.desired).collect();
-        let two_view = match self.config.model {
-            GeometryModel::Fundamental => {
-                estimate_fundamental(&current, &desired, &self.config.ransac)
-            }
-            GeometryModel::Homography => {
-                estimate_homography(&current, &desired, &self.config.ransac)
-            }
-        }
-        .ok();
+        let (keep, two_view) = sort_inliers(&current, &desired, &self.config);
         let mut observation = Observation {
             time_s,
             image_width: width,
             image_height: height,
             ..Default::default()
         };
-        let usable = two_view
-            .as_ref()
-            .filter(|t| self.config.inliers_only && t.num_inliers >= self.config.min_observations);
         for (i, m) in matches.iter().enumerate() {
-            if usable.is_none_or(|t| t.inliers[i]) {
+            if keep[i] {
                 observation.current.push(m.current);
                 observation.desired.push(m.desired);
             }
@@ -366,6 +355,30 @@ impl ServoPipeline {
             timings,
         }
     }
+}
+
+/// Which correspondences a law should see: the inliers of the estimated F or H when the
+/// estimate succeeded with at least `min_observations` of them and `inliers_only` is set,
+/// else all of them; and the estimate itself. The simulator's points mode sorts its false
+/// matches with the same stage.
+pub fn sort_inliers(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    config: &PipelineConfig,
+) -> (Vec<bool>, Option<TwoView>) {
+    let two_view = match config.model {
+        GeometryModel::Fundamental => estimate_fundamental(current, desired, &config.ransac),
+        GeometryModel::Homography => estimate_homography(current, desired, &config.ransac),
+    }
+    .ok();
+    let usable = two_view
+        .as_ref()
+        .filter(|t| config.inliers_only && t.num_inliers >= config.min_observations);
+    let keep = match usable {
+        Some(t) => t.inliers.clone(),
+        None => vec![true; current.len()],
+    };
+    (keep, two_view)
 }
 
 fn check_period(dt_s: f64) -> Result<()> {

@@ -129,6 +129,9 @@ fn twenty_seeded_starts_converge_with_a_fixed_distance_estimate() {
 fn robust_to_noise_false_matches_and_focal_error() {
     for (label, noise, outliers, focal) in [
         ("1 px + 10 % false", 1.0, 0.10, 1.0),
+        // False matches are sorted out by the pipeline's RANSAC before the law (as in pixel
+        // mode); without it step 3's image scale jittered ±3 % and 4 of 5 seeds never settled.
+        ("0.5 px + 30 % false", 0.5, 0.30, 1.0),
         ("f +20 %", 0.5, 0.0, 1.2),
         ("f -20 %", 0.5, 0.0, 0.8),
     ] {

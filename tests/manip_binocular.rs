@@ -173,3 +173,45 @@ fn zero_baseline_pair_is_an_error() {
         other => panic!("expected a degenerate verdict, got {other:?}"),
     }
 }
+
+/// The epipolar guard follows the detection noise (5σ, at least the 2 px gain): at 1 px noise
+/// the fitted convergence rate stays within 10 % of the noise-free one (a fixed 2 px guard
+/// refused 97 of 600 steps there and slowed the rate by 12 %), and a wrong detection 30 px off
+/// is still refused at that noise.
+#[test]
+fn the_guard_follows_the_detection_noise() {
+    for seed in 1..=5 {
+        let rate = |noise_px: f64| {
+            let scenario = BinocularScenario {
+                seed,
+                noise_px,
+                ..BinocularScenario::default()
+            };
+            let run = run_binocular(&scenario).unwrap();
+            (
+                run.summary.convergence_rate_per_s,
+                run.summary.refused_steps,
+            )
+        };
+        let (clean, _) = rate(0.05);
+        let (noisy, refused) = rate(1.0);
+        assert!(
+            (noisy - clean).abs() <= 0.1 * clean,
+            "seed {seed}: rate {noisy:.3}/s at 1 px against {clean:.3}/s clean ({refused} refused)"
+        );
+    }
+    let scenario = BinocularScenario {
+        seed: 5,
+        noise_px: 1.0,
+        wrong_detection: Some(CameraEvent {
+            camera: 1,
+            from_s: 0.2,
+            to_s: 0.6,
+        }),
+        ..BinocularScenario::default()
+    };
+    let run = run_binocular(&scenario).unwrap();
+    for s in run.steps.iter().filter(|s| s.t_s >= 0.2 && s.t_s < 0.6) {
+        assert_eq!(s.status, BinocularStatus::InconsistentDetections);
+    }
+}

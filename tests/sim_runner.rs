@@ -41,6 +41,7 @@ fn losing_every_feature_stops_the_robot_and_says_why() {
         control_rate_hz: 10.0,
         max_time_s: 30.0,
         seed: 4,
+        inliers: None,
     };
     let start = PlanarPose::new(0.0, -0.5, 0.0);
     let result = run_closed_loop(&config, &sensor, &scene, start, &mut Spin).unwrap();

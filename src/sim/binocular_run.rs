@@ -210,7 +210,7 @@ pub fn run_binocular(s: &BinocularScenario) -> Result<BinocularRun> {
     let model = s.model_error.apply(&truth, s.seed)?;
     let (fundamental, fundamental_points) =
         estimate_pair_fundamental(&truth, s.scene_points, s.noise_px, s.seed)?;
-    let servo = BinocularServo::new(model, fundamental, s.gains)?;
+    let servo = BinocularServo::new(model, fundamental, guard_for_noise(&s.gains, s.noise_px))?;
     let table = Table::centred_at(Point3::from(s.table_centre));
     let target_world = table.centre();
     let start = s
@@ -337,6 +337,20 @@ fn fit_convergence(steps: &[BinocularStep], final_error: f64) -> (f64, f64) {
         .collect();
     let (rate, r2) = fit_line(&samples);
     (-rate, r2)
+}
+
+/// Detections off by more than this many σ of their noise break the epipolar guard: each of
+/// the two has σ, so their epipolar distance has about √2·σ, and 5σ keeps the guard at 3.5
+/// of its σ (a true pair is refused once in several thousand steps; a wrong detection is off
+/// by tens of pixels).
+pub const GUARD_NOISE_SIGMAS: f64 = 5.0;
+
+/// The gains with the epipolar guard's tolerance at least [`GUARD_NOISE_SIGMAS`] times the
+/// detection noise: a fixed 2 px refused 97 of 600 steps at 1 px noise and 307 at 2 px.
+pub fn guard_for_noise(gains: &BinocularGains, noise_px: f64) -> BinocularGains {
+    let mut g = *gains;
+    g.epipolar_tolerance_px = g.epipolar_tolerance_px.max(GUARD_NOISE_SIGMAS * noise_px);
+    g
 }
 
 /// Least-squares slope and R² of y against x; NaN for fewer than 5 points.

@@ -175,6 +175,7 @@ pub fn run_with(
         control_rate_hz: CONTROL_RATE_HZ,
         max_time_s: 400.0,
         seed: options.seed,
+        inliers: None,
     };
     let result = run_closed_loop(&config, &sensor, &scene, start, controller)?;
     let centre = (0.0, GOAL_RADIUS_M);

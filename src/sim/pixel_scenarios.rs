@@ -289,6 +289,7 @@ pub fn nonholonomic_predicted_path(start: &PlanarPose, seed: u64) -> Result<Vec<
         control_rate_hz: 10.0,
         max_time_s: gains.time_current_s + 90.0,
         seed,
+        inliers: None,
     };
     let result = run_closed_loop(&config, &sensor, &scene, *start, &mut law)?;
     let series = |name| result.recording.state_series(name);

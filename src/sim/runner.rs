@@ -9,6 +9,7 @@ use super::rng::SimRng;
 use super::scene::Scene;
 use super::unicycle;
 use crate::control::{Command, Controller, Observation};
+use crate::pipeline::{sort_inliers, PipelineConfig};
 use crate::{Error, Result};
 
 /// Which base carries the camera.
@@ -39,7 +40,7 @@ impl Base {
     }
 }
 
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone)]
 pub struct LoopConfig {
     pub base: Base,
     /// Control (and camera) rate; the pose is integrated exactly between control steps.
@@ -47,6 +48,10 @@ pub struct LoopConfig {
     pub max_time_s: f64,
     /// Seed of the measurement noise and false matches.
     pub seed: u64,
+    /// Sort the correspondences by this estimate before the law sees them, as the pixel-mode
+    /// pipeline does (its RANSAC seeded per step from `seed`); `None`: the law sees every
+    /// projected point and false match.
+    pub inliers: Option<PipelineConfig>,
 }
 
 /// Why a run ended.
@@ -172,14 +177,35 @@ pub fn run_closed_loop(
                 observation.desired.push(d);
             }
         }
+        let matches = observation.current.len();
+        if let Some(filter) = &config.inliers {
+            let mut filter = filter.clone();
+            filter.ransac.seed = config.seed ^ (k as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            let (keep, _) = sort_inliers(&observation.current, &observation.desired, &filter);
+            let kept = |points: &[[f64; 2]]| -> Vec<[f64; 2]> {
+                points
+                    .iter()
+                    .zip(&keep)
+                    .filter_map(|(p, k)| k.then_some(*p))
+                    .collect()
+            };
+            observation = Observation {
+                current: kept(&observation.current),
+                desired: kept(&observation.desired),
+                ..observation
+            };
+        }
         let mut series: Vec<(String, f64)> = vec![
-            ("matches".into(), observation.current.len() as f64),
+            ("matches".into(), matches as f64),
             ("position_error_m".into(), pose.distance_to(&goal)),
             (
                 "heading_error_deg".into(),
                 pose.heading_error_to(&goal).to_degrees(),
             ),
         ];
+        if config.inliers.is_some() {
+            series.push(("inliers".into(), observation.current.len() as f64));
+        }
         let (command, phase, step_stop) = if observation.current.is_empty() {
             (
                 Command::ZERO,

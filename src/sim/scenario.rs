@@ -16,6 +16,7 @@ use crate::control::auto_epipolar::{AutoEpipolar, AutoEpipolarGains};
 use crate::control::nonholonomic_epipole::{NonholonomicEpipole, NonholonomicEpipoleGains};
 use crate::control::Controller;
 use crate::geometry::PinholeCamera;
+use crate::pipeline::PipelineConfig;
 use crate::{Error, Result};
 
 /// Names accepted by `episervo simulate`.
@@ -271,6 +272,7 @@ pub fn run_nonholonomic_epipole(
         control_rate_hz: 10.0,
         max_time_s: gains.time_current_s + 90.0,
         seed: options.seed,
+        inliers: points_inlier_filter(options),
     };
     let result = run_closed_loop(&config, &sensor, &scene, start, &mut law)?;
     let d0 = start.distance_to(&PlanarPose::default());
@@ -286,6 +288,18 @@ pub fn run_nonholonomic_epipole(
         Vec::new(),
         [camera.width, camera.height],
     ))
+}
+
+/// With false matches in points mode, the correspondences go through the pipeline's inlier
+/// sorting (RANSAC F at 3σ of the pixel noise, at least 1.5 px) before the law, as in pixel
+/// mode: a law sees what a robot's estimator keeps, not raw false matches. Without false
+/// matches there is nothing to sort, and points mode stays the exact projections it was.
+pub fn points_inlier_filter(options: &ScenarioOptions) -> Option<PipelineConfig> {
+    (options.outlier_fraction > 0.0).then(|| {
+        let mut config = PipelineConfig::default();
+        config.ransac.threshold_px = (3.0 * options.noise_px).max(1.5);
+        config
+    })
 }
 
 /// The signal panels of `nonholonomic-epipole`'s plots.
@@ -373,6 +387,7 @@ pub fn run_auto_epipolar(
         // rotation phase alone can take 2 minutes.
         max_time_s: 400.0,
         seed: options.seed,
+        inliers: points_inlier_filter(options),
     };
     let result = run_closed_loop(&config, &sensor, &scene, start, &mut law)?;
     Ok(finish(
