@@ -42,6 +42,10 @@ pub struct PipelineConfig {
     pub inliers_only: bool,
     /// Fewer matches (after the inlier filter) than this: the step holds a zero command.
     pub min_observations: usize,
+    /// Wall-clock budget of one step (ms; front end, estimate and law): a step over it is
+    /// reported (`StepReport::over_budget`) and counted (`budget_overruns`). Its command is
+    /// still returned: what a late command means is the robot's to decide.
+    pub step_budget_ms: Option<f64>,
 }
 
 impl Default for PipelineConfig {
@@ -64,6 +68,7 @@ impl Default for PipelineConfig {
             },
             inliers_only: true,
             min_observations: 8,
+            step_budget_ms: None,
         }
     }
 }
@@ -111,6 +116,8 @@ pub struct StepReport {
     pub two_view: Option<TwoView>,
     /// What the law was given.
     pub observation: Observation,
+    /// The step took longer than the pipeline's `step_budget_ms`.
+    pub over_budget: bool,
     /// The law's own measurements.
     pub signals: Vec<(&'static str, f64)>,
     pub timings: StepTimings,
@@ -140,6 +147,7 @@ pub struct ServoPipeline {
     time_s: f64,
     steps: u64,
     held_steps: u64,
+    overruns: u64,
 }
 
 impl ServoPipeline {
@@ -149,6 +157,15 @@ impl ServoPipeline {
         law: Box<dyn Controller + Send>,
     ) -> Result<Self> {
         config.ransac.validate()?;
+        if config
+            .step_budget_ms
+            .is_some_and(|b| !(b.is_finite() && b > 0.0))
+        {
+            return Err(Error::InvalidConfig(format!(
+                "step budget must be a positive number of milliseconds, got {:?}",
+                config.step_budget_ms
+            )));
+        }
         if config.min_observations == 0 {
             return Err(Error::InvalidConfig(
                 "min_observations must be at least 1".into(),
@@ -162,6 +179,7 @@ impl ServoPipeline {
             time_s: 0.0,
             steps: 0,
             held_steps: 0,
+            overruns: 0,
         })
     }
 
@@ -188,6 +206,11 @@ impl ServoPipeline {
     /// Steps taken, and of those how many held a zero command.
     pub fn step_counts(&self) -> (u64, u64) {
         (self.steps, self.held_steps)
+    }
+
+    /// Steps that took longer than `step_budget_ms` (0 without a budget).
+    pub fn budget_overruns(&self) -> u64 {
+        self.overruns
     }
 
     /// One control step on a frame the caller has in memory (a camera, a file, a readback).
@@ -270,6 +293,21 @@ impl ServoPipeline {
     fn decide(
         &mut self,
         matches: Vec<Match>,
+        size: (u32, u32),
+        frontend_ms: f64,
+        dt_s: f64,
+    ) -> Result<StepReport> {
+        let mut report = self.decide_unbudgeted(matches, size, frontend_ms, dt_s)?;
+        let t = report.timings;
+        let took_ms = t.frontend_ms + t.estimate_ms + t.control_ms;
+        report.over_budget = self.config.step_budget_ms.is_some_and(|b| took_ms > b);
+        self.overruns += u64::from(report.over_budget);
+        Ok(report)
+    }
+
+    fn decide_unbudgeted(
+        &mut self,
+        matches: Vec<Match>,
         (width, height): (u32, u32),
         frontend_ms: f64,
         dt_s: f64,
@@ -326,6 +364,7 @@ impl ServoPipeline {
             matches,
             two_view,
             observation,
+            over_budget: false,
             signals,
             timings,
         })
@@ -351,6 +390,7 @@ impl ServoPipeline {
             matches,
             two_view,
             observation,
+            over_budget: false,
             signals: Vec::new(),
             timings,
         }
@@ -388,4 +428,96 @@ fn check_period(dt_s: f64) -> Result<()> {
         )));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::vision::frontend::Backend;
+    use crate::vision::FrontendConfig;
+
+    /// A law that waits a little and commands nothing.
+    struct Slow;
+
+    impl Controller for Slow {
+        fn step(&mut self, _: &Observation, _: f64) -> Result<ControlOutput> {
+            std::thread::sleep(std::time::Duration::from_millis(2));
+            Ok(ControlOutput {
+                command: Command::ZERO,
+                signals: Vec::new(),
+                halt: None,
+            })
+        }
+        fn phase(&self) -> &'static str {
+            "slow"
+        }
+        fn finished(&self) -> bool {
+            false
+        }
+    }
+
+    fn matches() -> Vec<Match> {
+        (0..12)
+            .map(|i| {
+                let p = [10.0 + 17.0 * i as f64, 20.0 + (i * i) as f64];
+                Match {
+                    current: p,
+                    desired: [p[0] + 3.0, p[1] - 1.0],
+                    distance: 0,
+                    current_index: i,
+                    desired_index: i,
+                }
+            })
+            .collect()
+    }
+
+    fn pipeline(budget_ms: Option<f64>) -> Result<ServoPipeline> {
+        let frontend = Frontend::new(FrontendConfig::default(), Backend::Cpu)?;
+        let config = PipelineConfig {
+            step_budget_ms: budget_ms,
+            inliers_only: false,
+            ..PipelineConfig::default()
+        };
+        ServoPipeline::new(frontend, config, Box::new(Slow))
+    }
+
+    #[test]
+    fn a_step_over_its_budget_is_reported_and_counted() {
+        let mut tight = pipeline(Some(1.0)).unwrap();
+        let mut loose = pipeline(Some(60_000.0)).unwrap();
+        let mut none = pipeline(None).unwrap();
+        for _ in 0..3 {
+            assert!(
+                tight
+                    .step_correspondences(matches(), (320, 240), 0.1)
+                    .unwrap()
+                    .over_budget
+            );
+            assert!(
+                !loose
+                    .step_correspondences(matches(), (320, 240), 0.1)
+                    .unwrap()
+                    .over_budget
+            );
+            assert!(
+                !none
+                    .step_correspondences(matches(), (320, 240), 0.1)
+                    .unwrap()
+                    .over_budget
+            );
+        }
+        assert_eq!(
+            [
+                tight.budget_overruns(),
+                loose.budget_overruns(),
+                none.budget_overruns()
+            ],
+            [3, 0, 0]
+        );
+        // A dropped frame takes no time and holds.
+        assert!(!tight.step_without_frame(0.1).over_budget);
+        for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
+            assert!(pipeline(Some(bad)).is_err(), "budget {bad} accepted");
+        }
+    }
 }

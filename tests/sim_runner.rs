@@ -300,6 +300,26 @@ fn simulate_options_are_validated_or_refused_for_each_scenario() {
             &["auto-epipolar", "--sensing", "pixels", "--landmark", "leds"],
             &["--landmark", "does not apply"],
         ),
+        (
+            &[
+                "auto-epipolar",
+                "--sensing",
+                "pixels",
+                "--dropped-frames",
+                "0.9",
+            ],
+            &["dropped frames", "[0, 0.5]"],
+        ),
+        (
+            &[
+                "epipolar-line-search",
+                "--sensing",
+                "pixels",
+                "--dropped-frames",
+                "0.1",
+            ],
+            &["--dropped-frames", "does not apply"],
+        ),
     ];
     for (args, expected) in cases {
         let out = std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))

@@ -73,6 +73,10 @@ pub struct SimulateArgs {
     /// goal's line of sight only).
     #[arg(long, value_enum)]
     landmark: Option<LandmarkArg>,
+    /// Pixel mode, mobile scenarios: share of the frames that never arrive (0 to 0.5); the
+    /// pipeline holds a zero command on each and the summary counts them in `held_steps`.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    dropped_frames: f64,
     /// Pixel mode with --out: keep every Nth frame for the pictures and the animation (default 5).
     #[arg(long, value_name = "N")]
     picture_every: Option<usize>,
@@ -102,6 +106,7 @@ fn pixel_options(args: &SimulateArgs) -> Result<PixelOptions> {
             relative_sigma: args.actuation_noise,
         },
         keep_every: args.out.as_ref().map(|_| args.picture_every.unwrap_or(5)),
+        dropped_frames: args.dropped_frames,
         landmark: match args.landmark {
             Some(LandmarkArg::Texture) => PixelLandmark::Texture,
             Some(LandmarkArg::Leds) | None => PixelLandmark::Leds,
@@ -133,6 +138,7 @@ fn check_mode_options(args: &SimulateArgs) -> Result<()> {
         ("--actuation-noise", args.actuation_noise != 0.0),
         ("--picture-every", args.picture_every.is_some()),
         ("--landmark", args.landmark.is_some()),
+        ("--dropped-frames", args.dropped_frames != 0.0),
     ];
     match args.sensing {
         Sensing::Points => {
@@ -254,6 +260,12 @@ fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
         return refuse(
             "--object-speed",
             "only epipolar-line-search has a moving object",
+        );
+    }
+    if (binocular || search) && args.dropped_frames != 0.0 {
+        return refuse(
+            "--dropped-frames",
+            "only the mobile scenarios' pixel loop drops frames",
         );
     }
     if name != "landmark-fov" && args.landmark.is_some() {

@@ -61,6 +61,9 @@ pub struct PixelLoopConfig {
     pub keep_every: Option<usize>,
     /// Correspondences from identified markers found in each frame instead of the front end.
     pub markers: Option<MarkerDetector>,
+    /// Share of the frames that never arrive (a camera or transport fault), drawn with its own
+    /// seeded generator: the pipeline holds a zero command on each and counts it.
+    pub dropped_frames: f64,
 }
 
 /// Finds a scene's identified markers in a frame: entry i is marker i's pixel, `None` where
@@ -200,7 +203,15 @@ pub fn run_pixel_loop(
         Some(ctx) => FrameSource::Gpu(Box::new(GpuRenderer::new(ctx)?)),
         None => FrameSource::Cpu,
     };
+    if !(config.dropped_frames.is_finite() && (0.0..=0.5).contains(&config.dropped_frames)) {
+        return Err(Error::InvalidInput(format!(
+            "dropped frames must be a share in [0, 0.5], got {}",
+            config.dropped_frames
+        )));
+    }
     let mut rng = SimRng::new(config.seed ^ 0xAC70_A7E0);
+    let mut drops = SimRng::new(config.seed ^ 0xD409_F4A3);
+    let mut rendered = 1;
     let mut recording = Recording::new(&STATE_NAMES, &COMMAND_NAMES);
     let mut pose = start;
     let mut min_margin = f64::INFINITY;
@@ -218,7 +229,12 @@ pub fn run_pixel_loop(
         let render_camera = planar_render_camera(camera, &pose)?;
         let options = frame_options(k as u64);
         let render_start = Instant::now();
+        let dropped = config.dropped_frames > 0.0 && drops.uniform() < config.dropped_frames;
+        if !dropped {
+            rendered += 1;
+        }
         let (report, frame) = match (&mut source, config.markers) {
+            _ if dropped => (pipeline.step_without_frame(dt), None),
             (source, Some(detect)) => {
                 let frame = match source {
                     FrameSource::Cpu => render_cpu(scene, &render_camera, &options)?,
@@ -233,12 +249,12 @@ pub fn run_pixel_loop(
                 let mut report =
                     pipeline.step_correspondences(matches, (camera.width, camera.height), dt)?;
                 report.timings.frontend_ms = detect_ms;
-                (report, frame)
+                (report, Some(frame))
             }
             (FrameSource::Cpu, None) => {
                 let frame = render_cpu(scene, &render_camera, &options)?;
                 sums.render += render_start.elapsed().as_secs_f64() * 1e3;
-                (pipeline.step(&frame, dt)?, frame)
+                (pipeline.step(&frame, dt)?, Some(frame))
             }
             (FrameSource::Gpu(renderer), None) => {
                 // Rendering is recorded into the front end's submission: its GPU time is part
@@ -252,9 +268,10 @@ pub fn run_pixel_loop(
                     render_ms += t.elapsed().as_secs_f64() * 1e3;
                     r
                 };
-                let out = pipeline.step_encoded(camera.width, camera.height, &mut encode, dt)?;
+                let (report, frame) =
+                    pipeline.step_encoded(camera.width, camera.height, &mut encode, dt)?;
                 sums.render += render_ms;
-                out
+                (report, Some(frame))
             }
         };
         steps += 1;
@@ -306,7 +323,7 @@ pub fn run_pixel_loop(
         let keep = config
             .keep_every
             .is_some_and(|every| k % every.max(1) == 0 || step_stop.is_some() || k == max_steps);
-        if keep {
+        if let Some(frame) = frame.filter(|_| keep) {
             kept.push(kept_frame(k, time_s, frame, &report));
         }
         recording.push(StepRecord {
@@ -346,7 +363,7 @@ pub fn run_pixel_loop(
             f64::NAN
         },
         held_steps,
-        frames_rendered: steps + 1,
+        frames_rendered: rendered,
         mean_matches: match_sum as f64 / n,
         mean_inliers: inlier_sum as f64 / n,
         stage_ms: StageMeans {

@@ -35,6 +35,8 @@ pub struct PixelOptions {
     pub keep_every: Option<usize>,
     /// `landmark-fov`: which landmark is rendered and how it is seen.
     pub landmark: PixelLandmark,
+    /// Share of the frames dropped before they reach the pipeline (mobile scenarios), [0, 0.5].
+    pub dropped_frames: f64,
 }
 
 /// The landmark `landmark-fov` servos on in pixel mode.
@@ -60,6 +62,7 @@ impl Default for PixelOptions {
             actuation: ActuationNoise::default(),
             keep_every: None,
             landmark: PixelLandmark::Leds,
+            dropped_frames: 0.0,
         }
     }
 }
@@ -76,6 +79,12 @@ impl PixelOptions {
             return Err(Error::InvalidInput(format!(
                 "image noise must be in [0, 16] grey levels, got {}",
                 self.image_noise_grey
+            )));
+        }
+        if !(self.dropped_frames.is_finite() && (0.0..=0.5).contains(&self.dropped_frames)) {
+            return Err(Error::InvalidInput(format!(
+                "dropped frames must be a share in [0, 0.5], got {}",
+                self.dropped_frames
             )));
         }
         if self.keep_every == Some(0) {
@@ -426,6 +435,7 @@ pub(crate) fn loop_config(
         max_held_steps: (2.0 * rate_hz).ceil() as usize,
         keep_every: pixel.keep_every,
         markers: None,
+        dropped_frames: pixel.dropped_frames,
     }
 }
 
