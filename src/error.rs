@@ -46,6 +46,16 @@ pub enum Error {
     /// Too few correspondences for the model asked for.
     #[error("too few correspondences: {got}, the model needs at least {needed}")]
     TooFewCorrespondences { needed: usize, got: usize },
+    /// A raw pixel the lens model cannot be inverted at (`geometry::distortion`).
+    #[error("cannot undistort ({}, {}): {reason}", point[0], point[1])]
+    Undistortion { point: [f64; 2], reason: String },
+    /// A camera calibration file that does not parse or lacks a field (`geometry::calibration`).
+    #[error("{path}: calibration field `{field}`: {message}")]
+    Calibration {
+        path: PathBuf,
+        field: String,
+        message: String,
+    },
     /// Geometry from which the requested quantity is undefined.
     #[error("degenerate geometry: {0}")]
     Degenerate(String),

@@ -4,9 +4,11 @@
 //! pixels with (0, 0) at the centre of the top-left pixel.
 
 pub mod bitangent;
+pub mod calibration;
 pub mod camera;
 pub mod degeneracy;
 pub mod distances;
+pub mod distortion;
 pub mod epipole;
 pub mod fundamental;
 pub mod gold_standard;
@@ -23,6 +25,7 @@ pub mod two_view;
 pub mod validate;
 
 pub use camera::PinholeCamera;
+pub use distortion::{CalibratedCamera, Distortion};
 pub use ransac::{
     estimate, estimate_fundamental, estimate_homography, Degeneracy, RansacConfig, Timings, TwoView,
 };
