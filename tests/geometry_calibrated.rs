@@ -5,10 +5,19 @@
 mod common;
 
 use std::path::Path;
+use std::sync::Arc;
 
 use episervo::geometry::calibration::{opencv_yaml, parse_calibration, read_calibration};
-use episervo::geometry::{CalibratedCamera, Distortion, PinholeCamera};
+use episervo::geometry::essential::{estimate_essential, recover_pose, refine_essential};
+use episervo::geometry::five_point::five_point;
+use episervo::geometry::gold_standard::MlLoss;
+use episervo::geometry::rng::CounterRng;
+use episervo::geometry::scorer::{CpuScorer, HypothesisScorer, ModelKind, PreparedCorrespondences};
+use episervo::geometry::synthetic::{Motion, SceneSpec};
+use episervo::geometry::{CalibratedCamera, Distortion, PinholeCamera, RansacConfig};
+use episervo::vision::scorer_gpu::GpuScorer;
 use episervo::Error;
+use nalgebra::{Matrix3, Rotation3, Vector3};
 
 fn euroc() -> CalibratedCamera {
     CalibratedCamera::new(
@@ -189,3 +198,184 @@ fn calibration_files_read_write_and_name_the_bad_field() {
     ));
 }
 
+fn angle_deg(a: &Matrix3<f64>, b: &Matrix3<f64>) -> f64 {
+    Rotation3::from_matrix_unchecked(a.transpose() * b)
+        .angle()
+        .to_degrees()
+}
+
+fn direction_deg(a: &Vector3<f64>, b: &Vector3<f64>) -> f64 {
+    a.normalize()
+        .dot(&b.normalize())
+        .clamp(-1.0, 1.0)
+        .acos()
+        .to_degrees()
+}
+
+fn general_motion() -> Motion {
+    Motion::general(
+        Vector3::new(0.3, 1.0, 0.2),
+        0.2,
+        Vector3::new(0.25, -0.15, 0.4),
+    )
+}
+
+/// Synthetic pixels seen through `cam`'s lens: the pinhole scene, each point distorted.
+fn through_lens(cam: &CalibratedCamera, points: &[[f64; 2]]) -> Vec<[f64; 2]> {
+    points.iter().map(|&p| cam.distort_pixel(p)).collect()
+}
+
+#[test]
+fn essential_ransac_recovers_pose_through_a_lens() {
+    let lens = euroc();
+    let mut spec = SceneSpec::new(general_motion(), 300, 0.3, 11);
+    spec.camera = lens.pinhole;
+    let pair = spec.generate();
+    let current = through_lens(&lens, &pair.current);
+    let desired = through_lens(&lens, &pair.desired);
+    let mut config = RansacConfig::default();
+    config.seed = 3;
+    let fit = estimate_essential(
+        &current,
+        &desired,
+        &lens,
+        &lens,
+        &config,
+        &mut CpuScorer::new(),
+    )
+    .unwrap();
+    let pose = fit.pose.expect("a pose");
+    let motion = general_motion();
+    let r_err = angle_deg(&pose.rotation, motion.rotation.matrix());
+    let t_err = direction_deg(&pose.translation, &motion.translation);
+    assert!(r_err < 0.1 && t_err < 1.0, "R {r_err}°, t {t_err}°");
+    // The convention: x_dᵀ F x_c = 0 on undistorted pixels (a transposed F fails this).
+    let f_true = motion.fundamental(&lens.pinhole);
+    assert!(
+        (fit.fundamental - f_true)
+            .norm()
+            .min((fit.fundamental + f_true).norm())
+            < 0.05
+    );
+    let e = fit.two_view.matrix;
+    let sv = e.svd(false, false).singular_values;
+    assert!(
+        (sv[0] - sv[1]).abs() < 1e-9 && sv[2] < 1e-9,
+        "E not essential: {sv}"
+    );
+    let truth = pair.is_inlier.iter().filter(|&&b| b).count();
+    assert!(fit.two_view.num_inliers as f64 > 0.9 * truth as f64);
+    assert!(pose.in_front * 10 >= fit.two_view.num_inliers * 9);
+    // Without the lens model the same RANSAC on raw pixels is biased.
+    let raw = CalibratedCamera::pinhole(lens.pinhole);
+    let biased = estimate_essential(
+        &current,
+        &desired,
+        &raw,
+        &raw,
+        &config,
+        &mut CpuScorer::new(),
+    )
+    .unwrap();
+    if let Some(p) = biased.pose {
+        assert!(direction_deg(&p.translation, &motion.translation) > t_err);
+    }
+}
+
+#[test]
+fn refinement_keeps_e_essential_and_lowers_the_error() {
+    let motion = general_motion();
+    let mut spec = SceneSpec::new(motion, 200, 0.0, 5);
+    spec.noise_px = 0.5;
+    let pair = spec.generate();
+    let cam = CalibratedCamera::pinhole(spec.camera);
+    let c = cam.normalise_all(&pair.current).unwrap();
+    let d = cam.normalise_all(&pair.desired).unwrap();
+    // Start from the truth perturbed by a small rotation.
+    let tilt = Rotation3::from_euler_angles(0.01, -0.008, 0.005);
+    let start = motion.translation.cross_matrix() * motion.rotation.matrix() * tilt.matrix();
+    let start = start / start.norm();
+    let refined = refine_essential(&start, &c, &d, 30, MlLoss::Squared).unwrap();
+    let cost = |e: &Matrix3<f64>| -> f64 {
+        c.iter()
+            .zip(&d)
+            .map(|(&a, &b)| episervo::geometry::distances::sampson_sq(e, a, b))
+            .sum()
+    };
+    assert!(cost(&refined) < 0.1 * cost(&start));
+    let sv = refined.svd(false, false).singular_values;
+    assert!((sv[0] - sv[1]).abs() < 1e-12 && sv[2] < 1e-12);
+    let pose = recover_pose(&refined, &c, &d).unwrap();
+    assert!(angle_deg(&pose.rotation, motion.rotation.matrix()) < 0.1);
+    assert!(direction_deg(&pose.translation, &motion.translation) < 1.0);
+}
+
+#[test]
+fn essential_input_errors_are_typed() {
+    let cam = euroc();
+    let c = vec![[10.0, 10.0]; 3];
+    let config = RansacConfig::default();
+    let got = estimate_essential(&c, &c, &cam, &cam, &config, &mut CpuScorer::new());
+    assert!(
+        matches!(got, Err(Error::TooFewCorrespondences { .. })),
+        "{got:?}"
+    );
+    let mut c = grid(700.0, 400.0, 5, 4);
+    c[3] = [f64::NAN, 1.0];
+    let got = estimate_essential(&c, &c, &cam, &cam, &config, &mut CpuScorer::new());
+    assert!(matches!(got, Err(Error::InvalidInput(_))), "{got:?}");
+    let e = Matrix3::from_element(f64::NAN);
+    assert!(recover_pose(&e, &c[..2], &c[..2]).is_err());
+}
+
+/// The GPU scorer scores E hypotheses (F of normalised coordinates, threshold / f) exactly as
+/// the CPU scorer, and RANSAC with either returns the same E.
+#[test]
+fn gpu_and_cpu_scorers_agree_on_essential_hypotheses() {
+    let Some(ctx) = common::gpu() else { return };
+    let lens = euroc();
+    let mut spec = SceneSpec::new(general_motion(), 400, 0.4, 21);
+    spec.camera = lens.pinhole;
+    let pair = spec.generate();
+    let current = lens
+        .normalise_all(&through_lens(&lens, &pair.current))
+        .unwrap();
+    let desired = lens
+        .normalise_all(&through_lens(&lens, &pair.desired))
+        .unwrap();
+    let prepared = PreparedCorrespondences::new(&current, &desired).unwrap();
+    let mut rng = CounterRng::new(9, 1);
+    let mut models = Vec::new();
+    while models.len() < 300 {
+        let mut pick = [0usize; 5];
+        rng.distinct(current.len(), &mut pick);
+        let c: [[f64; 2]; 5] = std::array::from_fn(|k| current[pick[k]]);
+        let d: [[f64; 2]; 5] = std::array::from_fn(|k| desired[pick[k]]);
+        models.extend(five_point(&c, &d));
+    }
+    let centred: Vec<[f32; 9]> = models
+        .iter()
+        .map(|m| prepared.centred_model(ModelKind::Fundamental, m))
+        .collect();
+    let threshold = 1.0 / lens.mean_focal_px();
+    let mut cpu = CpuScorer::new();
+    let mut gpu = GpuScorer::new(Arc::new(ctx)).unwrap();
+    cpu.set_correspondences(&prepared).unwrap();
+    gpu.set_correspondences(&prepared).unwrap();
+    let a = cpu
+        .score(ModelKind::Fundamental, &centred, threshold)
+        .unwrap();
+    let b = gpu
+        .score(ModelKind::Fundamental, &centred, threshold)
+        .unwrap();
+    assert_eq!(a, b);
+    assert!(a.iter().any(|s| s.inliers as usize > current.len() / 2));
+    let config = RansacConfig::default();
+    let raw_c = through_lens(&lens, &pair.current);
+    let raw_d = through_lens(&lens, &pair.desired);
+    let on_cpu = estimate_essential(&raw_c, &raw_d, &lens, &lens, &config, &mut cpu).unwrap();
+    let on_gpu = estimate_essential(&raw_c, &raw_d, &lens, &lens, &config, &mut gpu).unwrap();
+    assert_eq!(on_cpu.two_view.matrix, on_gpu.two_view.matrix);
+    assert_eq!(on_cpu.two_view.inliers, on_gpu.two_view.inliers);
+    assert_eq!(on_cpu.pose, on_gpu.pose);
+}

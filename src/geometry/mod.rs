@@ -10,6 +10,8 @@ pub mod degeneracy;
 pub mod distances;
 pub mod distortion;
 pub mod epipole;
+pub mod essential;
+pub mod five_point;
 pub mod fundamental;
 pub mod gold_standard;
 pub mod homography;
@@ -26,6 +28,7 @@ pub mod validate;
 
 pub use camera::PinholeCamera;
 pub use distortion::{CalibratedCamera, Distortion};
+pub use essential::{estimate_essential, recover_pose, EssentialFit, RelativePose};
 pub use ransac::{
     estimate, estimate_fundamental, estimate_homography, Degeneracy, RansacConfig, Timings, TwoView,
 };

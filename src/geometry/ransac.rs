@@ -1,4 +1,4 @@
-//! One RANSAC driver for F and H: seeded counter-based sampling, batched scoring through a
+//! One RANSAC driver for F, H and E (the F of normalised coordinates, `essential`): seeded counter-based sampling, batched scoring through a
 //! [`HypothesisScorer`], adaptive termination, DEGENSAC plane test, IRLS local optimisation,
 //! final refit, and a degeneracy verdict.
 //!
@@ -20,6 +20,8 @@ use super::degeneracy::{
 };
 use super::distances::transfer_error_sq;
 use super::epipole::{epipole_current, epipole_desired, null_vector_rank2};
+use super::essential::{project_to_essential, refine_essential};
+use super::five_point::five_point;
 use super::fundamental::{eight_point, seven_point_raw};
 use super::gold_standard::{epipole_uncertainty, refine_fundamental, MlLoss};
 use super::homography::{dlt, four_point_raw};
@@ -120,12 +122,14 @@ const SPRT_PRIOR_POINTS: f64 = 640.0;
 const SPRT_MODEL_COST: f64 = 300.0;
 
 impl Sprt {
-    fn new(kind: ModelKind) -> Self {
+    fn new(kind: ModelKind, essential: bool) -> Self {
         Self {
             epsilon: None,
             rejected_inliers: 0,
             rejected_checked: 0,
             models_per_sample: match kind {
+                // Real roots of the 5-point system: about 4 on average (Nistér 2004).
+                ModelKind::Fundamental if essential => 4.0,
                 ModelKind::Fundamental => 2.38,
                 ModelKind::Homography => 1.0,
             },
@@ -223,11 +227,20 @@ fn oriented_consistently(
 }
 
 /// The minimal sample of hypothesis `index`: a function of (seed, index) alone.
-fn minimal_sample(seed: u64, index: usize, kind: ModelKind, n: usize) -> [usize; 7] {
+fn minimal_sample(seed: u64, index: usize, size: usize, n: usize) -> [usize; 7] {
     let mut rng = CounterRng::new(seed, index as u64);
     let mut sample = [0usize; 7];
-    rng.distinct(n, &mut sample[..kind.sample_size()]);
+    rng.distinct(n, &mut sample[..size]);
     sample
+}
+
+/// Correspondences in a minimal sample: 5 for E, else the model's.
+fn sample_size(kind: ModelKind, essential: bool) -> usize {
+    if essential {
+        5
+    } else {
+        kind.sample_size()
+    }
 }
 
 /// Hypotheses a batch-preferring scorer scored ahead of their blocks: samples up to `end`
@@ -254,6 +267,9 @@ const PARALLEL_SAMPLES: usize = 128;
 
 struct Fit<'a> {
     kind: ModelKind,
+    /// E on normalised coordinates: 5-point samples, every refit projected onto the essential
+    /// manifold, no DEGENSAC (scoring and the rest as for F).
+    essential: bool,
     current: &'a [[f64; 2]],
     desired: &'a [[f64; 2]],
     norm_current: Vec<[f64; 2]>,
@@ -351,11 +367,24 @@ impl Fit<'_> {
         let n = self.current.len();
         let seed = self.config.seed;
         let kind = self.kind;
+        let essential = self.essential;
         let (nc, nd) = (&self.nc, &self.nd);
         let (pc, pd) = (&self.norm_current, &self.norm_desired);
+        let (raw_c, raw_d) = (self.current, self.desired);
         let one_sample = |index: usize, out: &mut Vec<Hypothesis>| {
-            let sample = minimal_sample(seed, index, kind, n);
+            let sample = minimal_sample(seed, index, sample_size(kind, essential), n);
             match kind {
+                // The 5-point solver needs the calibrated coordinates themselves (a Hartley
+                // normalisation would break the singular-value constraint).
+                ModelKind::Fundamental if essential => {
+                    let c: [[f64; 2]; 5] = std::array::from_fn(|k| raw_c[sample[k]]);
+                    let d: [[f64; 2]; 5] = std::array::from_fn(|k| raw_d[sample[k]]);
+                    out.extend(
+                        five_point(&c, &d)
+                            .into_iter()
+                            .map(|model| Hypothesis { model, index }),
+                    );
+                }
                 ModelKind::Fundamental => {
                     let c: [[f64; 2]; 7] = std::array::from_fn(|k| pc[sample[k]]);
                     let d: [[f64; 2]; 7] = std::array::from_fn(|k| pd[sample[k]]);
@@ -525,6 +554,7 @@ impl Fit<'_> {
             self.config.threshold_px,
             schedule,
         );
+        let models = self.onto_manifold(models);
         self.timings.refinement_ms += ms(t);
         self.best_of(&models)
     }
@@ -565,6 +595,7 @@ impl Fit<'_> {
                 }
             }
         }
+        let models = self.onto_manifold(models);
         self.timings.refinement_ms += ms(t);
         let mut best = *start;
         if let Some(c) = self.best_of(&models)? {
@@ -578,6 +609,15 @@ impl Fit<'_> {
             }
         }
         Ok(best)
+    }
+
+    /// For E, least-squares refits (rank-2 F of normalised coordinates) projected onto the
+    /// essential manifold; other models unchanged.
+    fn onto_manifold(&self, models: Vec<Matrix3<f64>>) -> Vec<Matrix3<f64>> {
+        if !self.essential {
+            return models;
+        }
+        models.iter().filter_map(project_to_essential).collect()
     }
 
     fn inlier_count(&self, model: &Matrix3<f64>) -> usize {
@@ -741,6 +781,35 @@ pub fn estimate(
     config: &RansacConfig,
     scorer: &mut dyn HypothesisScorer,
 ) -> Result<TwoView> {
+    run(kind, false, current, desired, config, scorer)
+}
+
+/// E by the same driver on normalised coordinates (`threshold_px` in normalised units):
+/// `geometry::essential` converts pixels, thresholds and results.
+pub(crate) fn estimate_normalised_essential(
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    config: &RansacConfig,
+    scorer: &mut dyn HypothesisScorer,
+) -> Result<TwoView> {
+    run(
+        ModelKind::Fundamental,
+        true,
+        current,
+        desired,
+        config,
+        scorer,
+    )
+}
+
+fn run(
+    kind: ModelKind,
+    essential: bool,
+    current: &[[f64; 2]],
+    desired: &[[f64; 2]],
+    config: &RansacConfig,
+    scorer: &mut dyn HypothesisScorer,
+) -> Result<TwoView> {
     let t_total = Instant::now();
     config.validate()?;
     check_correspondences(kind, current, desired)?;
@@ -752,6 +821,7 @@ pub fn estimate(
     scorer.set_correspondences(&prepared)?;
     let mut fit = Fit {
         kind,
+        essential,
         current,
         desired,
         norm_current: current.iter().map(|&p| nc.apply(p)).collect(),
@@ -766,13 +836,13 @@ pub fn estimate(
     };
     fit.timings.prepare_ms = ms(t);
     let n = current.len();
-    let s = kind.sample_size();
+    let s = sample_size(kind, essential);
     let mut best: Option<Candidate> = None;
     let mut best_raw: Option<u64> = None;
     let mut lo_runs = 0u64;
     let mut needed = usize::MAX;
     let mut drawn = 0usize;
-    let mut sprt = Sprt::new(kind);
+    let mut sprt = Sprt::new(kind, essential);
     while drawn < needed.min(config.max_iterations) {
         let end = (drawn + config.block_size).min(config.max_iterations);
         // Only a hypothesis below the best raw cost matters: the bound lets the scorer stop
@@ -801,9 +871,9 @@ pub fn estimate(
             model: hyp.model,
             score: scores[b],
         };
-        if kind == ModelKind::Fundamental && config.degensac {
+        if kind == ModelKind::Fundamental && config.degensac && !essential {
             let t = Instant::now();
-            let sample = minimal_sample(config.seed, hyp.index, kind, n);
+            let sample = minimal_sample(config.seed, hyp.index, s, n);
             let found = fit.degensac(&hyp.model, &sample, hyp.index)?;
             fit.timings.degeneracy_ms += ms(t);
             if let Some(d) = found {
@@ -857,7 +927,12 @@ pub fn estimate(
     };
     if kind == ModelKind::Fundamental && config.ml_iterations > 0 {
         let t = Instant::now();
-        if let Some(refined) = refine_fundamental(
+        let refine = if essential {
+            refine_essential
+        } else {
+            refine_fundamental
+        };
+        if let Some(refined) = refine(
             &best.model,
             &pick(current, &inliers),
             &pick(desired, &inliers),
@@ -888,7 +963,7 @@ pub fn estimate(
     if kind == ModelKind::Fundamental && degeneracy == Degeneracy::None {
         ec = epipole_current(&best.model);
         ed = epipole_desired(&best.model);
-        if config.uncertainty {
+        if config.uncertainty && !essential {
             let t = Instant::now();
             uncertainty = epipole_uncertainty(
                 &best.model,
