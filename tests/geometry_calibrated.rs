@@ -379,3 +379,130 @@ fn gpu_and_cpu_scorers_agree_on_essential_hypotheses() {
     assert_eq!(on_cpu.two_view.inliers, on_gpu.two_view.inliers);
     assert_eq!(on_cpu.pose, on_gpu.pose);
 }
+
+fn episervo(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+/// `estimate --model essential` on the EuRoC pair: the documented fields, a pose close to the
+/// ground truth (data/README.md: unit t ±(0.2422, −0.2330, 0.9418), rotation 2.7021°).
+#[test]
+fn cli_estimate_essential_on_the_euroc_pair() {
+    let (f1, f2) = (
+        common::data("euroc_mh01_frame1.png"),
+        common::data("euroc_mh01_frame2.png"),
+    );
+    let cam = common::data("euroc_mh01_cam0.yaml");
+    let (f1, f2, cam) = (
+        f1.to_str().unwrap(),
+        f2.to_str().unwrap(),
+        cam.to_str().unwrap(),
+    );
+    let out = episervo(&[
+        "estimate",
+        f1,
+        f2,
+        "--camera",
+        cam,
+        "--model",
+        "essential",
+        "--json",
+        "--backend",
+        "cpu",
+    ]);
+    let v = common::json_stdout(&out);
+    assert_eq!(v["model"], "essential");
+    assert_eq!(v["undistorted"], true);
+    assert_eq!(
+        v["camera_current"]["distortion"]["model"],
+        "radial_tangential"
+    );
+    let m3 = |key: &str| -> Matrix3<f64> {
+        let rows = v[key].as_array().unwrap();
+        assert_eq!(rows.len(), 3, "{key}");
+        Matrix3::from_fn(|r, c| rows[r][c].as_f64().unwrap())
+    };
+    let (r, e, f) = (m3("R"), m3("E"), m3("F"));
+    assert!((r.transpose() * r - Matrix3::identity()).norm() < 1e-9);
+    let t: Vec<f64> = v["t"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    let t = Vector3::new(t[0], t[1], t[2]);
+    assert!((t.norm() - 1.0).abs() < 1e-9);
+    let truth = Vector3::new(0.2422, -0.2330, 0.9418);
+    let t_err = t
+        .normalize()
+        .dot(&truth.normalize())
+        .abs()
+        .acos()
+        .to_degrees();
+    let angle = Rotation3::from_matrix_unchecked(r).angle().to_degrees();
+    assert!(t_err < 3.0, "translation direction {t_err}°");
+    assert!((angle - 2.7021).abs() < 0.5, "rotation angle {angle}°");
+    // F = K⁻ᵀ E K⁻¹ of the undistorted pixels.
+    let k = read_calibration(Path::new(cam)).unwrap().pinhole;
+    let f_from_e = k.k_inv().transpose() * e * k.k_inv();
+    let f_from_e = f_from_e / f_from_e.norm();
+    assert!((f - f_from_e).norm().min((f + f_from_e).norm()) < 1e-9);
+    // F with the camera is fitted on undistorted pixels.
+    let out = episervo(&[
+        "estimate",
+        f1,
+        f2,
+        "--camera",
+        cam,
+        "--json",
+        "--backend",
+        "cpu",
+    ]);
+    let v = common::json_stdout(&out);
+    assert_eq!(
+        (v["model"].as_str(), v["undistorted"].as_bool()),
+        (Some("fundamental"), Some(true))
+    );
+}
+
+#[test]
+fn cli_calibrated_errors() {
+    let (f1, f2) = (
+        common::data("euroc_mh01_frame1.png"),
+        common::data("euroc_mh01_frame2.png"),
+    );
+    let (f1, f2) = (f1.to_str().unwrap(), f2.to_str().unwrap());
+    let out = episervo(&[
+        "estimate",
+        f1,
+        f2,
+        "--model",
+        "essential",
+        "--backend",
+        "cpu",
+    ]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--camera"));
+    let dir = std::env::temp_dir().join(format!("episervo_calib_{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.yaml");
+    std::fs::write(&bad, "image_width: 752\nimage_height: 480\n").unwrap();
+    let out = episervo(&["estimate", f1, f2, "--camera", bad.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    let msg = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        msg.contains("camera_matrix") && msg.contains("bad.yaml"),
+        "{msg}"
+    );
+    // A camera calibrated at another size than the images.
+    let other = dir.join("other.yaml");
+    let text = std::fs::read_to_string(common::data("euroc_mh01_cam0.yaml")).unwrap();
+    std::fs::write(&other, text.replace("image_width: 752", "image_width: 640")).unwrap();
+    let out = episervo(&["estimate", f1, f2, "--camera", other.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(1));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("calibrated at 640x480"));
+    std::fs::remove_dir_all(&dir).ok();
+}

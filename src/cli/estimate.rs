@@ -1,12 +1,18 @@
 //! `episervo estimate`: match a frame pair, then fit F (or H) by RANSAC, with epipoles and the
 //! degeneracy verdict; optionally draw epipolar lines of a sample of inliers in both images.
+//!
+//! With `--camera` (and `--camera-desired` for a second camera) the keypoints are undistorted
+//! before any geometry: F and H are fitted on undistorted pixels, and `--model essential`
+//! fits E on normalised coordinates and recovers R and t.
 
 use std::path::PathBuf;
 use std::sync::Arc;
 
+use episervo::geometry::calibration::read_calibration;
 use episervo::geometry::distances::{epipolar_line_current, epipolar_line_desired};
-use episervo::geometry::report::{two_view_json, two_view_text};
-use episervo::geometry::{estimate, CpuScorer, HypothesisScorer, ModelKind};
+use episervo::geometry::essential::estimate_essential;
+use episervo::geometry::report::{essential_json, essential_text, two_view_json, two_view_text};
+use episervo::geometry::{estimate, CalibratedCamera, CpuScorer, HypothesisScorer, ModelKind};
 use episervo::gpu::GpuContext;
 use episervo::overlay::{palette, SideBySide};
 use episervo::vision::frontend::{Backend, Frontend};
@@ -14,7 +20,7 @@ use episervo::vision::scorer_gpu::GpuScorer;
 use episervo::vision::FrontendConfig;
 use episervo::{Error, Result};
 
-use super::fit::{ransac_config, ModelArg};
+use super::fit::ransac_config;
 use super::frames::load_pair;
 use super::matching::reserve_overlay;
 use super::output::Output;
@@ -25,6 +31,15 @@ pub enum ScorerArg {
     Gpu,
 }
 
+/// The models `estimate` fits: `fit`'s two plus E (which needs a camera).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum EstimateModel {
+    Fundamental,
+    Homography,
+    /// The essential matrix and the relative pose (R, unit t); needs `--camera`.
+    Essential,
+}
+
 #[derive(clap::Args)]
 pub struct EstimateArgs {
     /// Current image (default: the built-in motorcycle left view).
@@ -33,8 +48,15 @@ pub struct EstimateArgs {
     desired: Option<PathBuf>,
     #[arg(long)]
     json: bool,
-    #[arg(long, value_enum, default_value_t = ModelArg::Fundamental)]
-    model: ModelArg,
+    #[arg(long, value_enum, default_value_t = EstimateModel::Fundamental)]
+    model: EstimateModel,
+    /// Calibration of the camera (OpenCV or ROS camera_info YAML): keypoints are undistorted
+    /// before the fit.
+    #[arg(long)]
+    camera: Option<PathBuf>,
+    /// Calibration of the camera that took the desired image, when not the same as `--camera`.
+    #[arg(long, requires = "camera")]
+    camera_desired: Option<PathBuf>,
     /// Backend of the feature front end.
     #[arg(long, value_enum, default_value_t = Backend::Auto)]
     backend: Backend,
@@ -57,8 +79,47 @@ pub struct EstimateArgs {
     overlay: Option<PathBuf>,
 }
 
+/// The cameras of the two images, checked against the images' sizes.
+fn cameras(
+    args: &EstimateArgs,
+    current: (u32, u32),
+    desired: (u32, u32),
+) -> Result<Option<(CalibratedCamera, CalibratedCamera)>> {
+    let Some(path) = &args.camera else {
+        if args.model == EstimateModel::Essential {
+            return Err(Error::InvalidInput(
+                "--model essential needs the camera's calibration: --camera FILE".into(),
+            ));
+        }
+        return Ok(None);
+    };
+    let cam_current = read_calibration(path)?;
+    let cam_desired = match &args.camera_desired {
+        Some(p) => read_calibration(p)?,
+        None => cam_current,
+    };
+    for (cam, size, which) in [
+        (&cam_current, current, "current"),
+        (&cam_desired, desired, "desired"),
+    ] {
+        let calibrated = (cam.pinhole.width, cam.pinhole.height);
+        if calibrated != size {
+            return Err(Error::InvalidInput(format!(
+                "the {which} image is {}x{} but its camera was calibrated at {}x{}",
+                size.0, size.1, calibrated.0, calibrated.1
+            )));
+        }
+    }
+    Ok(Some((cam_current, cam_desired)))
+}
+
 pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
-    let (current_frame, desired_frame) = load_pair(args.current, args.desired)?;
+    let (current_frame, desired_frame) = load_pair(args.current.clone(), args.desired.clone())?;
+    let cams = cameras(
+        &args,
+        current_frame.image.dimensions(),
+        desired_frame.image.dimensions(),
+    )?;
     let overlay = args
         .overlay
         .as_deref()
@@ -72,7 +133,10 @@ pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
     let points_current: Vec<[f64; 2]> = matched.matches.iter().map(|m| m.current).collect();
     let points_desired: Vec<[f64; 2]> = matched.matches.iter().map(|m| m.desired).collect();
     let ransac = ransac_config(args.threshold, args.confidence, args.seed);
-    let kind = ModelKind::from(args.model);
+    let kind = match args.model {
+        EstimateModel::Homography => ModelKind::Homography,
+        EstimateModel::Fundamental | EstimateModel::Essential => ModelKind::Fundamental,
+    };
     let mut scorer: Box<dyn HypothesisScorer> = match args.scorer {
         ScorerArg::Cpu => Box::new(CpuScorer::new()),
         ScorerArg::Gpu => {
@@ -83,13 +147,33 @@ pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
             Box::new(GpuScorer::new(ctx)?)
         }
     };
-    let fit = estimate(
-        kind,
-        &points_current,
-        &points_desired,
-        &ransac,
-        scorer.as_mut(),
-    )?;
+    let essential = match (&cams, args.model) {
+        (Some((cc, cd)), EstimateModel::Essential) => Some(estimate_essential(
+            &points_current,
+            &points_desired,
+            cc,
+            cd,
+            &ransac,
+            scorer.as_mut(),
+        )?),
+        _ => None,
+    };
+    // F and H on undistorted pixels when the cameras are known.
+    let (fit_current, fit_desired) = match &cams {
+        Some((cc, cd)) => (
+            cc.undistort_all(&points_current)?,
+            cd.undistort_all(&points_desired)?,
+        ),
+        None => (points_current.clone(), points_desired.clone()),
+    };
+    let fit = match &essential {
+        Some(e) => {
+            let mut tv = e.two_view.clone();
+            tv.matrix = e.fundamental;
+            tv
+        }
+        None => estimate(kind, &fit_current, &fit_desired, &ransac, scorer.as_mut())?,
+    };
     if let Some(pending) = overlay {
         let mut canvas = SideBySide::new(current, desired);
         let inliers: Vec<usize> = (0..fit.inliers.len()).filter(|&i| fit.inliers[i]).collect();
@@ -97,7 +181,8 @@ pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
         for (k, &i) in inliers.iter().step_by(step).enumerate() {
             let colour = palette(k);
             let (c, d) = (points_current[i], points_desired[i]);
-            if kind == ModelKind::Fundamental {
+            // Epipolar lines are straight in undistorted pixels only: with a lens, matches alone.
+            if kind == ModelKind::Fundamental && cams.is_none() {
                 let in_desired = epipolar_line_desired(&fit.matrix, c);
                 let in_current = epipolar_line_current(&fit.matrix, d);
                 canvas.draw_image_line(
@@ -121,7 +206,15 @@ pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
         pending.commit(&bytes)?;
     }
     if args.json {
-        let mut json = two_view_json(&fit);
+        let mut json = match (&essential, &cams) {
+            (Some(e), Some((cc, cd))) => essential_json(e, cc, cd),
+            _ => two_view_json(&fit),
+        };
+        if essential.is_none() {
+            json["camera_current"] = serde_json::json!(cams.as_ref().map(|c| c.0));
+            json["camera_desired"] = serde_json::json!(cams.as_ref().map(|c| c.1));
+        }
+        json["undistorted"] = serde_json::json!(cams.is_some());
         json["backend"] = serde_json::json!(matched.backend);
         json["adapter"] = serde_json::json!(matched.adapter);
         json["num_matches"] = serde_json::json!(matched.matches.len());
@@ -149,7 +242,10 @@ pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
                 .map(|a| format!(", {a}"))
                 .unwrap_or_default()
         ));
-        out.text(&two_view_text(&fit));
+        match &essential {
+            Some(e) => out.text(&essential_text(e)),
+            None => out.text(&two_view_text(&fit)),
+        }
     }
     Ok(())
 }

@@ -147,3 +147,86 @@ pub fn two_view_text(fit: &TwoView) -> String {
     );
     s
 }
+
+/// The JSON of an essential-matrix fit: [`two_view_json`] of its RANSAC result with the
+/// pixel-space quantities put back in undistorted pixels (`F`, the epipoles as unit
+/// pixel-homogeneous vectors, the dominant homography), plus `E`, `R` (three rows), unit `t`
+/// (`X_desired = R·X_current + t`), the count in front of both cameras and the cameras.
+pub fn essential_json(
+    fit: &super::essential::EssentialFit,
+    camera_current: &super::distortion::CalibratedCamera,
+    camera_desired: &super::distortion::CalibratedCamera,
+) -> Value {
+    let tv = &fit.two_view;
+    let (kc, kd) = (camera_current.pinhole.k(), camera_desired.pinhole.k());
+    let to_pixels = |k: &Matrix3<f64>, v: &Option<Vector3<f64>>| v.map(|v| (k * v).normalize());
+    let mut out = two_view_json(tv);
+    out["model"] = json!("essential");
+    out["E"] = rows(&tv.matrix);
+    out["F"] = rows(&fit.fundamental);
+    out["epipole_current"] = vector(&to_pixels(&kc, &tv.epipole_current));
+    out["epipole_desired"] = vector(&to_pixels(&kd, &tv.epipole_desired));
+    out["homography"] = tv
+        .homography
+        .as_ref()
+        .map(|h| rows(&(kd * h * camera_current.pinhole.k_inv())))
+        .unwrap_or(Value::Null);
+    out["threshold_normalised"] = json!(fit.threshold_normalised);
+    match &fit.pose {
+        Some(p) => {
+            out["R"] = rows(&p.rotation);
+            out["t"] = json!([p.translation[0], p.translation[1], p.translation[2]]);
+            out["in_front"] = json!(p.in_front);
+        }
+        None => {
+            out["R"] = Value::Null;
+            out["t"] = Value::Null;
+            out["in_front"] = Value::Null;
+        }
+    }
+    out["camera_current"] = json!(camera_current);
+    out["camera_desired"] = json!(camera_desired);
+    out
+}
+
+/// The text of an essential-matrix fit: E, the pose, inliers and time.
+pub fn essential_text(fit: &super::essential::EssentialFit) -> String {
+    let tv = &fit.two_view;
+    let mut s = String::from("model: essential\nE:\n");
+    let mat = |s: &mut String, m: &Matrix3<f64>| {
+        for r in 0..3 {
+            *s += &format!(
+                "  [{:+.6e} {:+.6e} {:+.6e}]\n",
+                m[(r, 0)],
+                m[(r, 1)],
+                m[(r, 2)]
+            );
+        }
+    };
+    mat(&mut s, &tv.matrix);
+    match &fit.pose {
+        Some(p) => {
+            let angle = nalgebra::Rotation3::from_matrix_unchecked(p.rotation).angle();
+            s += &format!(
+                "R (X_desired = R X_current + t), {:.4} deg:\n",
+                angle.to_degrees()
+            );
+            mat(&mut s, &p.rotation);
+            s += &format!(
+                "t (unit): [{:.6} {:.6} {:.6}]\nin front of both cameras: {}\n",
+                p.translation[0], p.translation[1], p.translation[2], p.in_front
+            );
+        }
+        None => s += "pose: undefined\n",
+    }
+    s += &format!(
+        "inliers: {} of {}\niterations: {}\ndegeneracy: {}\nscorer: {}\ntotal: {:.3} ms\n",
+        tv.num_inliers,
+        tv.inliers.len(),
+        tv.iterations,
+        tv.degeneracy.as_str(),
+        tv.scorer,
+        tv.timings.total_ms
+    );
+    s
+}
