@@ -1,7 +1,8 @@
 //! Two-view geometry benchmarks: scorer throughput (hypothesis × correspondence evaluations per
 //! second) and whole RANSAC fits at 100/1000/5000 points × 10/30/50 % outliers, on the
 //! synthetic "general" motion (0.5 px noise). `fit_single_thread` runs the same fits in a
-//! one-thread rayon pool, the like-for-like comparison with OpenCV's single-threaded USAC.
+//! one-thread rayon pool, the like-for-like comparison with OpenCV's single-threaded USAC;
+//! `fit_essential_single_thread` the 5-point E fits on the same cases.
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use episervo::geometry::synthetic::{named_motions, SceneSpec, SyntheticPair};
@@ -117,5 +118,48 @@ fn planar_fits(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, scorer_throughput, whole_fits, planar_fits);
+/// The essential matrix (5-point RANSAC, `estimate_essential`) on the same synthetic cases, one
+/// thread: the like-for-like comparison with OpenCV's single-threaded `findEssentialMat`
+/// (USAC_MAGSAC) in `scripts/peers/essential.py`, which times it on the exported cases.
+fn essential_fits(c: &mut Criterion) {
+    use episervo::geometry::{estimate_essential, CalibratedCamera};
+    let mut group = c.benchmark_group("fit_essential_single_thread");
+    group.sample_size(10);
+    let one = rayon::ThreadPoolBuilder::new()
+        .num_threads(1)
+        .build()
+        .unwrap();
+    let config = RansacConfig::default();
+    for n in [100usize, 1000, 5000] {
+        for out in [0.1, 0.3, 0.5] {
+            let s = case(n, out);
+            let cam = CalibratedCamera::pinhole(s.spec.camera);
+            let id = format!("{n}pts_{:02}pct", (out * 100.0) as u32);
+            group.bench_function(&id, |b| {
+                b.iter(|| {
+                    one.install(|| {
+                        estimate_essential(
+                            &s.current,
+                            &s.desired,
+                            &cam,
+                            &cam,
+                            &config,
+                            &mut CpuScorer::new(),
+                        )
+                        .unwrap()
+                    })
+                })
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(
+    benches,
+    scorer_throughput,
+    whole_fits,
+    planar_fits,
+    essential_fits
+);
 criterion_main!(benches);

@@ -1,6 +1,6 @@
 //! Writes the benchmark's synthetic cases as JSON for the OpenCV peer script
 //! (`scripts/peers/fundamental.py`): correspondences in the `episervo fit` format plus
-//! the ground truth (labels, true F, epipoles, K).
+//! the ground truth (labels, true F, epipoles, K, R and t).
 //!
 //! `cargo run --release --example export_synthetic -- OUT_DIR [SEEDS]` (5 seeds per case by
 //! default; scene seeds 7, 8, …).
@@ -38,6 +38,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                     "is_inlier": s.is_inlier,
                     "F_true": m3(&s.f_true),
                     "K": m3(&k),
+                    // X_desired = R X_current + t (for the essential-matrix peers).
+                    "R_true": m3(s.spec.motion.rotation.matrix()),
+                    "t_true": [s.spec.motion.translation[0], s.spec.motion.translation[1], s.spec.motion.translation[2]],
                     "epipole_current": [s.epipole_current[0], s.epipole_current[1], s.epipole_current[2]],
                     "epipole_desired": [s.epipole_desired[0], s.epipole_desired[1], s.epipole_desired[2]],
                 });
