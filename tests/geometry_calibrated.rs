@@ -1,6 +1,7 @@
 //! The calibrated path (issue 10): lens distortion, calibration files, the essential matrix
-//! and the relative pose. Fast tests only; the EuRoC and synthetic measurements over seeds are
-//! `#[ignore]`d (docs/benchmarks.md says how to run them).
+//! and the relative pose. Fast tests only; the measurements over seeds (EuRoC, the synthetic
+//! matrix, times beside OpenCV) are `scripts/peers/essential.py` and `benches/geometry.rs`
+//! (docs/benchmarks.md).
 
 mod common;
 

@@ -36,12 +36,11 @@ struct Line<'a> {
 fn strip_comment(line: &str) -> &str {
     // A '#' starts a comment at the line start or after whitespace (YAML's rule).
     let bytes = line.as_bytes();
-    for i in 0..bytes.len() {
-        if bytes[i] == b'#' && (i == 0 || bytes[i - 1].is_ascii_whitespace()) {
-            return &line[..i];
-        }
-    }
-    line
+    let start = bytes
+        .iter()
+        .enumerate()
+        .position(|(i, &b)| b == b'#' && (i == 0 || bytes[i - 1].is_ascii_whitespace()));
+    start.map_or(line, |i| &line[..i])
 }
 
 fn unquote(s: &str) -> String {

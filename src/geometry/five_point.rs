@@ -111,9 +111,9 @@ type Cubic = [f64; 20];
 
 fn mul_ll(a: &Lin, b: &Lin) -> Quad {
     let mut out = [0.0; 10];
-    for i in 0..4 {
-        for j in 0..4 {
-            out[LL[i][j]] += a[i] * b[j];
+    for (row, ai) in LL.iter().zip(a) {
+        for (&k, bj) in row.iter().zip(b) {
+            out[k] += ai * bj;
         }
     }
     out
@@ -121,9 +121,9 @@ fn mul_ll(a: &Lin, b: &Lin) -> Quad {
 
 fn mul_ql(a: &Quad, b: &Lin) -> Cubic {
     let mut out = [0.0; 20];
-    for i in 0..10 {
-        for j in 0..4 {
-            out[QL[i][j]] += a[i] * b[j];
+    for (row, ai) in QL.iter().zip(a) {
+        for (&k, bj) in row.iter().zip(b) {
+            out[k] += ai * bj;
         }
     }
     out
@@ -159,8 +159,8 @@ pub fn five_point(current: &[[f64; 2]; 5], desired: &[[f64; 2]; 5]) -> Vec<Matri
     let mut eet = [[[0.0; 10]; 3]; 3];
     for (i, row) in eet.iter_mut().enumerate() {
         for (j, entry) in row.iter_mut().enumerate() {
-            for k in 0..3 {
-                add_q(entry, &mul_ll(&e[i][k], &e[j][k]), 1.0);
+            for (eik, ejk) in e[i].iter().zip(&e[j]) {
+                add_q(entry, &mul_ll(eik, ejk), 1.0);
             }
         }
     }
@@ -284,9 +284,8 @@ mod tests {
             .fold(f64::INFINITY, f64::min);
         assert!(best < 1e-8, "closest solution {best}");
         for e in &sols {
-            for k in 0..5 {
-                let v = Vector3::new(d[k][0], d[k][1], 1.0)
-                    .dot(&(e * Vector3::new(c[k][0], c[k][1], 1.0)));
+            for (ck, dk) in c.iter().zip(&d) {
+                let v = Vector3::new(dk[0], dk[1], 1.0).dot(&(e * Vector3::new(ck[0], ck[1], 1.0)));
                 assert!(v.abs() < 1e-9);
             }
         }
