@@ -4,10 +4,14 @@
 //! pixels with (0, 0) at the centre of the top-left pixel.
 
 pub mod bitangent;
+pub mod calibration;
 pub mod camera;
 pub mod degeneracy;
 pub mod distances;
+pub mod distortion;
 pub mod epipole;
+pub mod essential;
+pub mod five_point;
 pub mod fundamental;
 pub mod gold_standard;
 pub mod homography;
@@ -23,6 +27,8 @@ pub mod two_view;
 pub mod validate;
 
 pub use camera::PinholeCamera;
+pub use distortion::{CalibratedCamera, Distortion};
+pub use essential::{estimate_essential, recover_pose, EssentialFit, RelativePose};
 pub use ransac::{
     estimate, estimate_fundamental, estimate_homography, Degeneracy, RansacConfig, Timings, TwoView,
 };
