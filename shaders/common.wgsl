@@ -1,5 +1,5 @@
 // Structs shared by the front-end stages, prepended to each stage's source at load
-// (`vision::wgsl_with_common!`) and in tests/shaders.rs, so that their layout lives in one
+// (`vision::wgsl_with_common!`) and in tests/vision/shaders.rs, so that their layout lives in one
 // place. Each mirrors a #[repr(C)] Rust struct: `Level` the per-level entry of the packed
 // pyramid (src/vision/pyramid.rs), `Keypoint` vision::types::Keypoint, `DetectLevel` the
 // per-level detection entry and `DetectParams` the uniforms of the FAST, selection and

@@ -4,7 +4,7 @@
 //! pixels. So `F · x_current` is the epipolar line in the desired image, `Fᵀ · x_desired` the
 //! one in the current image, `F · e_current = 0`, `Fᵀ · e_desired = 0`. F and Fᵀ both have rank
 //! 2, so a transposed F looks just as plausible: a transpose bug is silent, and
-//! `tests/geometry_solvers.rs` tests the convention against a scene with known R, t.
+//! `tests/geometry/geometry_solvers.rs` tests the convention against a scene with known R, t.
 
 use nalgebra::Matrix3;
 

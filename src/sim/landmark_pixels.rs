@@ -10,7 +10,7 @@
 //! two views already has singular values 2.7:1, and the front end's descriptors (invariant to
 //! image rotation and scale only) stop matching. Moving away along the goal's line of sight
 //! changes the foreshortening too (1.5× from r* to 1.5 r*). Measured correct inliers of the
-//! goal frame's homography (`tests/pixel_landmark.rs`, `servable_region_report`), this
+//! goal frame's homography (`tests/sim/pixel_landmark.rs`, `servable_region_report`), this
 //! landmark at 320×240: 323 at the goal, 56–61 at θ 10° and 17–18 at 15° (r*), 18–25 at
 //! r 1.56 m and θ 10°, 0–7 at r ≥ 2.4 m whatever θ, 0–2 at the paper's start (r 2.76 m,
 //! θ 120°). Neither the landmark's size (0.5–1.2 m), its texture cell (2–15 cm) nor the image

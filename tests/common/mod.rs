@@ -3,8 +3,9 @@
 
 use episervo::gpu::GpuContext;
 
-/// A GPU context for a test, or `None` to skip it when no adapter exists. With
-/// `EPISERVO_REQUIRE_GPU=1` (set by `scripts/test`, hence CI) a missing adapter fails the test.
+/// A GPU context for a test, or `None` to skip it when no adapter exists (the skip is printed
+/// even when the test passes). With `EPISERVO_REQUIRE_GPU=1` (set by `scripts/test`, hence CI)
+/// a missing adapter fails the test.
 pub fn gpu() -> Option<GpuContext> {
     match GpuContext::from_env() {
         Ok(ctx) => Some(ctx),
@@ -12,7 +13,12 @@ pub fn gpu() -> Option<GpuContext> {
             if std::env::var("EPISERVO_REQUIRE_GPU").is_ok_and(|v| v == "1") {
                 panic!("EPISERVO_REQUIRE_GPU=1 but no adapter: {e}");
             }
-            eprintln!("skipping GPU test: {e}");
+            // Past libtest's capture (which hides a passing test's `eprintln!`), so that a
+            // skipped GPU test says so in the output: "SKIPPED <module::test>: no GPU (...)".
+            use std::io::Write;
+            let thread = std::thread::current();
+            let test = thread.name().unwrap_or("a GPU test");
+            let _ = writeln!(std::io::stderr(), "SKIPPED {test}: no GPU ({e})");
             None
         }
     }

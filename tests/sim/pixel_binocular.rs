@@ -1,7 +1,7 @@
 //! `binocular-eye-to-hand` in pixel mode (issue 9): the law of paper 002 fed only by rendered
 //! images of the two fixed cameras (marker centroids, the pair's F from front-end matches).
 
-mod common;
+use crate::common;
 
 use episervo::sim::binocular_pixels::{
     detect_end_effector, detect_target, pixel_rig, render_camera, Workcell, WorkcellDesign,

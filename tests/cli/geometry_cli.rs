@@ -1,6 +1,6 @@
 //! `episervo fit` end to end: JSON out on a synthetic file, typed errors for bad files.
 
-mod common;
+use crate::common;
 
 use std::process::Command;
 

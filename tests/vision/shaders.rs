@@ -17,7 +17,7 @@ fn every_shader_validates_with_naga() {
         let source = if path.file_name() == Some(std::ffi::OsStr::new("common.wgsl")) {
             body
         } else {
-            format!("{}{body}", include_str!("../shaders/common.wgsl"))
+            format!("{}{body}", include_str!("../../shaders/common.wgsl"))
         };
         let module = naga::front::wgsl::parse_str(&source)
             .unwrap_or_else(|e| panic!("{}: {}", path.display(), e.emit_to_string(&source)));

@@ -1,7 +1,7 @@
 //! The GPU hypothesis scorer agrees with the CPU scorer, hypothesis by hypothesis, and both pick
 //! the same model.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 

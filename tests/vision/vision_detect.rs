@@ -1,7 +1,7 @@
 //! Detection half of the front end: pyramid, FAST corners, selection. GPU and CPU must agree
 //! bit for bit; the CPU reference is checked against hand-computable cases.
 
-mod common;
+use crate::common;
 
 use episervo::gpu;
 use episervo::vision::corners::{

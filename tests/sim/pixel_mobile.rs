@@ -3,7 +3,7 @@
 //! the GPU backend's bit-identical steps on lavapipe, and (on request, `--ignored`) the sweep
 //! over seeded starts with and without image and actuation noise.
 
-mod common;
+use crate::common;
 
 use episervo::sim::pixel_loop::ActuationNoise;
 use episervo::sim::pixel_scenarios::{self, nonholonomic_seeded_start, PixelOptions};

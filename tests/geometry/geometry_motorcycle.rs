@@ -1,7 +1,7 @@
 //! Two-view geometry from the front end's own matches on the real rectified pair, checked
 //! against its ground truth: horizontal epipolar lines, and the disparity map's correspondences.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 

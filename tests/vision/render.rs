@@ -2,7 +2,7 @@
 //! pinhole camera, noise is deterministic and of the asked size, bad input is a typed error,
 //! and the texture gives the front end features it matches correctly.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 use std::time::Instant;

@@ -2,7 +2,7 @@
 //! object (a textured box) outside the mobile camera's view at the start, found by matching
 //! the fixed frame's patch descriptors along the epipolar line.
 
-mod common;
+use crate::common;
 
 use std::time::Instant;
 

@@ -1,6 +1,6 @@
 //! Acceptance of the landmark-in-view unicycle law (paper 004) on the simulator.
 
-mod common;
+use crate::common;
 
 use episervo::control::landmark_fov::LandmarkFovGains;
 use episervo::control::{Command, ControlOutput, Controller, Observation};

@@ -2,7 +2,7 @@
 //! `match_pair(current, desired)` gives, on both backends; a current frame written on the GPU
 //! (`match_current_encoded`) gives exactly the CPU backend's answer; misuse is a typed error.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 

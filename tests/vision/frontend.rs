@@ -1,7 +1,7 @@
 //! The whole front end: accuracy on the real rectified pair against ground-truth disparity,
 //! GPU-vs-CPU agreement of the matches, and bad input.
 
-mod common;
+use crate::common;
 
 use std::sync::Arc;
 

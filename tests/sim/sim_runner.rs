@@ -1,7 +1,7 @@
 //! The closed-loop runner, scenario registry and `episervo simulate` CLI: bad input gives clear
 //! errors, losing every feature stops the robot, and `--out` writes the summary, log and plots.
 
-mod common;
+use crate::common;
 
 use episervo::control::{Command, ControlOutput, Controller, Observation};
 use episervo::sim::landmark_run;

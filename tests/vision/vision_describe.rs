@@ -1,7 +1,7 @@
 //! Orientation, descriptor and matching stages: GPU against CPU bit for bit, and the CPU
 //! reference against ground truth (rotation invariance, the rectified motorcycle pair).
 
-mod common;
+use crate::common;
 
 use episervo::vision::descriptor::{
     cpu_descriptors, cpu_descriptors_with, run_gpu_descriptors, DescriptorStage, RotatedPattern,
