@@ -1,7 +1,7 @@
 //! `binocular-eye-to-hand` in pixel mode (issue 9): the law of paper 002 fed only by rendered
 //! images of the two fixed cameras (marker centroids, the pair's F from front-end matches).
 
-mod common;
+use crate::common;
 
 use episervo::sim::binocular_pixels::{
     detect_end_effector, detect_target, pixel_rig, render_camera, Workcell, WorkcellDesign,
@@ -188,7 +188,7 @@ fn detections_match_the_projections() {
 }
 
 /// `draw_start` seeds 1..=8 (seed 1's is the scenario default), without and with image and
-/// actuation noise. `cargo test --release --test pixel_binocular -- --ignored --nocapture`
+/// actuation noise. `cargo test --release --test sim pixel_binocular:: -- --ignored --nocapture`
 #[test]
 #[ignore]
 fn seeded_starts_converge_with_and_without_noise() {

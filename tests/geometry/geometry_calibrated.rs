@@ -3,7 +3,7 @@
 //! matrix, times beside OpenCV) are `scripts/peers/essential.py` and `benches/geometry.rs`
 //! (docs/benchmarks.md).
 
-mod common;
+use crate::common;
 
 use std::path::Path;
 use std::sync::Arc;

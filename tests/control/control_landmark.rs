@@ -1,6 +1,6 @@
 //! Acceptance of the landmark-in-view unicycle law (paper 004) on the simulator.
 
-mod common;
+use crate::common;
 
 use episervo::control::landmark_fov::LandmarkFovGains;
 use episervo::control::{Command, ControlOutput, Controller, Observation};
@@ -393,7 +393,7 @@ fn cli_writes_summary_steps_and_plots() {
 }
 
 /// Not part of CI: the distribution over 40 seeded starts, for reports
-/// (`cargo test --test control_landmark -- --ignored --nocapture`).
+/// (`cargo test --test control control_landmark:: -- --ignored --nocapture`).
 #[test]
 #[ignore]
 fn sweep_seeded_starts_report() {

@@ -3,8 +3,8 @@
 //! brightness in each frame), and a textured square matched by the front end (homography of
 //! its matches), which serves only starts near the goal's line of sight.
 //!
-//! `cargo test --test pixel_landmark -- --nocapture` runs the fast checks;
-//! `cargo test --release --test pixel_landmark -- --ignored --nocapture` prints the sweeps over
+//! `cargo test --test sim pixel_landmark:: -- --nocapture` runs the fast checks;
+//! `cargo test --release --test sim pixel_landmark:: -- --ignored --nocapture` prints the sweeps over
 //! seeded starts and the measurements behind the region the textured landmark serves.
 
 use std::time::Instant;
