@@ -77,7 +77,7 @@ impl SideBySide {
     /// Writes the canvas to `path` in the format its extension names (PNG, JPEG or GIF),
     /// whole or not at all (a temporary file beside it, then a rename).
     pub fn save(&self, path: &std::path::Path) -> crate::Result<()> {
-        crate::sim::outputs::write_atomic(path, &self.encode(path)?)
+        crate::outputs::write_atomic(path, &self.encode(path)?)
     }
 
     /// The canvas encoded in the format `path`'s extension names.

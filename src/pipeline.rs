@@ -19,8 +19,11 @@ use image::GrayImage;
 
 use crate::control::{Command, ControlOutput, Controller, Observation, ServoCommand};
 use crate::geometry::{estimate_fundamental, estimate_homography, RansacConfig, TwoView};
+#[cfg(feature = "gpu")]
 use crate::gpu::GpuContext;
-use crate::vision::frontend::{EncodeFrame, Frontend, Match};
+#[cfg(feature = "gpu")]
+use crate::vision::frontend::EncodeFrame;
+use crate::vision::frontend::{Frontend, Match};
 use crate::{Error, Result};
 
 /// Which two-view model the pipeline estimates to sort inliers from false matches.
@@ -175,6 +178,7 @@ impl ServoPipeline {
     }
 
     /// The GPU context the front end runs on (to render into, or share), if any.
+    #[cfg(feature = "gpu")]
     pub fn gpu_context(&self) -> Option<std::sync::Arc<GpuContext>> {
         self.frontend.gpu_context()
     }
@@ -201,6 +205,7 @@ impl ServoPipeline {
     /// offscreen render): the frame never leaves the device before the front end has run; it
     /// comes back with the matches (one submission, one wait) and is returned beside the
     /// report. Needs the GPU backend.
+    #[cfg(feature = "gpu")]
     pub fn step_encoded(
         &mut self,
         width: u32,

@@ -36,7 +36,7 @@ pub struct EstimateArgs {
     #[arg(long, value_enum, default_value_t = ModelArg::Fundamental)]
     model: ModelArg,
     /// Backend of the feature front end.
-    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    #[arg(long, value_parser = super::backend::parser(), default_value = "auto")]
     backend: Backend,
     /// Which implementation scores RANSAC hypotheses.
     #[arg(long, value_enum, default_value_t = ScorerArg::Cpu)]

@@ -20,7 +20,7 @@ pub struct MatchArgs {
     /// Print JSON: backend, adapter, keypoint counts, matches, timings.
     #[arg(long)]
     json: bool,
-    #[arg(long, value_enum, default_value_t = Backend::Auto)]
+    #[arg(long, value_parser = super::backend::parser(), default_value = "auto")]
     backend: Backend,
     /// Most features kept per image (1 to 65536).
     #[arg(long, default_value_t = FrontendConfig::default().max_features,

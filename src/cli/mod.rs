@@ -1,5 +1,6 @@
 //! Subcommands of the `episervo` binary. Each file holds its clap arguments and a `run`.
 
+pub mod backend;
 pub mod estimate;
 pub mod fit;
 pub mod frames;

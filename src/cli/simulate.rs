@@ -57,7 +57,7 @@ pub struct SimulateArgs {
     #[arg(long, value_enum, default_value_t = Sensing::Points)]
     sensing: Sensing,
     /// Pixel mode: where the front end (and the renderer) run.
-    #[arg(long, value_enum, default_value_t = Backend::Cpu)]
+    #[arg(long, value_parser = super::backend::parser(), default_value = "cpu")]
     backend: Backend,
     /// Pixel mode: image size WxH.
     #[arg(long, value_name = "WxH", default_value = "320x240")]

@@ -12,7 +12,8 @@ use super::RenderOptions;
 use crate::gpu::{self, GpuContext, Kernel};
 use crate::{Error, Result};
 
-const SHADER: &str = include_str!("../../shaders/render.wgsl");
+/// The WGSL the renderer compiles (validated with naga by `shader_tests`).
+pub(crate) const SHADER: &str = include_str!("../../shaders/render.wgsl");
 /// Invocations per workgroup (`@workgroup_size` in the shader).
 const WORKGROUP: u32 = 64;
 

@@ -24,12 +24,14 @@
 
 mod camera;
 mod cpu;
-mod gpu;
-mod prepare;
+#[cfg(feature = "gpu")]
+pub(crate) mod gpu;
+pub(crate) mod prepare;
 pub mod scene;
 
 pub use camera::{RenderCamera, MAX_IMAGE_SIDE};
 pub use cpu::{render_cpu, render_cpu_depth};
+#[cfg(feature = "gpu")]
 pub use gpu::{output_words, unpack_words, GpuRenderer};
 pub use prepare::NEAR_M;
 pub use scene::{RenderScene, Texture, TexturedQuad, MAX_CELLS, MAX_QUADS};

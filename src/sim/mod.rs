@@ -7,7 +7,8 @@
 pub mod holonomic;
 pub mod landmark_pixels;
 pub mod landmark_run;
-pub mod outputs;
+/// Moved to the crate root (the overlay pictures write through it without the simulator).
+pub use crate::outputs;
 pub mod pixel_loop;
 pub mod pixel_pictures;
 pub mod pixel_scenarios;

@@ -6,9 +6,12 @@
 //! and the angle bin are clamped as in `shaders/descriptor.wgsl`, so both backends agree bit for
 //! bit even on a bad keypoint. All offsets lie within 15 px, inside the detector's 19 px border.
 
-use super::orientation::{check_layout, grid, upload_keypoints, upload_pyramid, LevelImage};
+use super::orientation::LevelImage;
+#[cfg(feature = "gpu")]
+use super::orientation::{check_layout, grid, upload_keypoints, upload_pyramid};
 use super::pattern::{unpack, SamplingPattern, ANGLE_BINS, PATTERN_TESTS};
 use super::{Descriptor, Keypoint, PyramidLayout, DESCRIPTOR_WORDS};
+#[cfg(feature = "gpu")]
 use crate::gpu::{self, GpuContext, Kernel};
 use crate::Result;
 
@@ -133,9 +136,11 @@ pub fn cpu_descriptors_with(
 }
 
 /// Threads per keypoint (one per word) and per workgroup.
+#[cfg(feature = "gpu")]
 const WORKGROUP: u32 = 64;
 
 /// The descriptor stage: pipeline and rotated pattern table, made once.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct DescriptorStage {
     kernel: Kernel,
@@ -144,12 +149,14 @@ pub struct DescriptorStage {
 
 /// The descriptor output, allocated once per keypoint capacity and reused every frame:
 /// `descriptors` holds 8 u32 per keypoint slot.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct DescriptorBuffers {
     pub descriptors: wgpu::Buffer,
     pub capacity: u32,
 }
 
+#[cfg(feature = "gpu")]
 impl DescriptorBuffers {
     pub fn new(ctx: &GpuContext, capacity: u32) -> Self {
         let capacity = capacity.max(1);
@@ -161,6 +168,11 @@ impl DescriptorBuffers {
     }
 }
 
+/// The WGSL the descriptor stage compiles.
+#[cfg(feature = "gpu")]
+pub(crate) const SHADER: &str = wgsl_with_common!("descriptor.wgsl");
+
+#[cfg(feature = "gpu")]
 impl DescriptorStage {
     /// Compile the kernel and upload the crate's default pattern.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
@@ -168,12 +180,7 @@ impl DescriptorStage {
     }
 
     pub fn with_pattern(ctx: &GpuContext, pattern: &SamplingPattern) -> Result<Self> {
-        let kernel = Kernel::new(
-            ctx,
-            "descriptor",
-            wgsl_with_common!("descriptor.wgsl"),
-            "main",
-        )?;
+        let kernel = Kernel::new(ctx, "descriptor", SHADER, "main")?;
         let pattern = gpu::upload(ctx, "descriptor pattern", &pattern.rotated_table());
         Ok(Self { kernel, pattern })
     }
@@ -209,6 +216,7 @@ impl DescriptorStage {
 }
 
 /// Convenience for tests and benches: upload, describe on the GPU, read the descriptors back.
+#[cfg(feature = "gpu")]
 pub fn run_gpu_descriptors(
     ctx: &GpuContext,
     stage: &DescriptorStage,

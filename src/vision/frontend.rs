@@ -27,26 +27,38 @@
 //! once, and reads the frame back with the keypoints and match results (one wait) for the
 //! refinement and the caller.
 
+#[cfg(feature = "gpu")]
 use std::sync::Arc;
 use std::time::Instant;
 
 use image::GrayImage;
 use serde::Serialize;
 
-use super::descriptor::{cpu_descriptors, DescriptorBuffers, DescriptorStage};
-use super::matching::{compact, cpu_match_grouped, MatchBuffers, MatchStage};
-use super::orientation::{cpu_orientation, OrientationStage};
+use super::descriptor::cpu_descriptors;
+#[cfg(feature = "gpu")]
+use super::descriptor::{DescriptorBuffers, DescriptorStage};
+use super::matching::cpu_match_grouped;
+#[cfg(feature = "gpu")]
+use super::matching::{compact, MatchBuffers, MatchStage};
+use super::orientation::cpu_orientation;
+#[cfg(feature = "gpu")]
+use super::orientation::OrientationStage;
 use super::pattern::ANGLE_BINS;
-use super::pyramid::{cpu_pyramid, pack_image_words, pyramid_layout, PyramidBuffers, PyramidStage};
+use super::pyramid::{cpu_pyramid, pyramid_layout};
+#[cfg(feature = "gpu")]
+use super::pyramid::{pack_image_words, PyramidBuffers, PyramidStage};
 use super::refine::{refine_position, RefineConfig};
-use super::select::{cpu_detect, same_point_groups, DetectStage, KeypointBuffers};
+use super::select::{cpu_detect, same_point_groups};
+#[cfg(feature = "gpu")]
+use super::select::{DetectStage, KeypointBuffers};
 use super::types::{FrontendConfig, Keypoint, MatchIndex, PyramidLayout};
+#[cfg(feature = "gpu")]
 use crate::gpu::{self, AdapterRequest, GpuContext};
 use crate::{Error, Result};
 use rayon::prelude::*;
 
 /// Which implementation runs the stages.
-#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, clap::ValueEnum)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     /// A hardware GPU when there is one, else the CPU backend (faster than a software GPU).
@@ -111,11 +123,13 @@ pub struct Frontend {
 
 enum Engine {
     Cpu,
+    #[cfg(feature = "gpu")]
     Gpu(Box<GpuEngine>),
 }
 
 /// The closure of [`Frontend::match_current_encoded`]: records commands on the encoder that
 /// write the current frame, packed as [`pack_image_words`] packs it, into the buffer.
+#[cfg(feature = "gpu")]
 pub type EncodeFrame<'f> =
     dyn FnMut(&GpuContext, &mut wgpu::CommandEncoder, &wgpu::Buffer) -> Result<()> + 'f;
 
@@ -139,13 +153,25 @@ fn no_desired() -> Error {
 
 impl Frontend {
     /// A front end on `backend`; `Gpu` and `Auto` choose an adapter as `gpu` documents.
+    /// Built without the `gpu` feature, `Auto` is the CPU backend and `Gpu` an
+    /// `Error::InvalidConfig`.
     pub fn new(config: FrontendConfig, backend: Backend) -> Result<Self> {
         validate(&config)?;
         let engine = match backend {
             Backend::Cpu => Engine::Cpu,
+            #[cfg(not(feature = "gpu"))]
+            Backend::Auto => Engine::Cpu,
+            #[cfg(not(feature = "gpu"))]
+            Backend::Gpu => {
+                return Err(Error::InvalidConfig(
+                    "Backend::Gpu: episervo was built without its `gpu` feature".into(),
+                ))
+            }
+            #[cfg(feature = "gpu")]
             Backend::Gpu => {
                 Engine::Gpu(Box::new(GpuEngine::new(Arc::new(GpuContext::from_env()?))?))
             }
+            #[cfg(feature = "gpu")]
             Backend::Auto => {
                 let request = AdapterRequest {
                     require_hardware: true,
@@ -171,6 +197,7 @@ impl Frontend {
     }
 
     /// A GPU front end on a context the caller made (tests, or sharing one device).
+    #[cfg(feature = "gpu")]
     pub fn with_context(config: FrontendConfig, ctx: Arc<GpuContext>) -> Result<Self> {
         validate(&config)?;
         Ok(Self {
@@ -210,11 +237,13 @@ impl Frontend {
     pub fn backend_name(&self) -> &'static str {
         match self.engine {
             Engine::Cpu => "cpu",
+            #[cfg(feature = "gpu")]
             Engine::Gpu(_) => "gpu",
         }
     }
 
     /// The GPU context the kernels run on, to share it (e.g. with the GPU hypothesis scorer).
+    #[cfg(feature = "gpu")]
     pub fn gpu_context(&self) -> Option<Arc<GpuContext>> {
         match &self.engine {
             Engine::Cpu => None,
@@ -226,6 +255,7 @@ impl Frontend {
     pub fn adapter(&self) -> Option<String> {
         match &self.engine {
             Engine::Cpu => None,
+            #[cfg(feature = "gpu")]
             Engine::Gpu(g) => Some(g.ctx.adapter_label()),
         }
     }
@@ -240,6 +270,7 @@ impl Frontend {
         let config = self.config.clone();
         let frame = match &mut self.engine {
             Engine::Cpu => cpu_desired(desired, &config)?,
+            #[cfg(feature = "gpu")]
             Engine::Gpu(engine) => {
                 let out = engine.process(None, Some(desired), &config, false)?;
                 DesiredFrame::from_gpu(desired, out.desired)?
@@ -264,10 +295,12 @@ impl Frontend {
     /// `match_pair(current, desired)`. Without a goal frame: `Error::InvalidInput`.
     pub fn match_current(&mut self, current: &GrayImage) -> Result<PairMatches> {
         let config = self.config.clone();
+        #[cfg(feature = "gpu")]
         let profile = self.profile_stages;
         let desired = self.desired.as_mut().ok_or_else(no_desired)?;
         let raw = match &mut self.engine {
             Engine::Cpu => cpu_current(current, desired, &config)?,
+            #[cfg(feature = "gpu")]
             Engine::Gpu(engine) => {
                 // The desired slot is refilled from the kept image only if it was dropped
                 // (a configuration change re-allocates both slots).
@@ -288,6 +321,7 @@ impl Frontend {
     /// submits once (with `profile_stages`, once per stage, the frame's commands timed as
     /// "frame"), reads the frame back in the same readback as the keypoints and matches, and
     /// returns the matches with the frame. The CPU backend cannot take a GPU frame: an error.
+    #[cfg(feature = "gpu")]
     pub fn match_current_encoded(
         &mut self,
         width: u32,
@@ -326,9 +360,11 @@ impl Frontend {
     pub fn match_pair(&mut self, current: &GrayImage, desired: &GrayImage) -> Result<PairMatches> {
         self.desired = None;
         let config = self.config.clone();
+        #[cfg(feature = "gpu")]
         let profile = self.profile_stages;
         let (raw, frame) = match &mut self.engine {
             Engine::Cpu => cpu_pair(current, desired, &config)?,
+            #[cfg(feature = "gpu")]
             Engine::Gpu(engine) => {
                 let out = engine.process(
                     Some(CurrentFrame::Image(current)),
@@ -409,6 +445,7 @@ impl Frontend {
     }
 }
 
+#[cfg(feature = "gpu")]
 impl DesiredFrame {
     /// The host side of a goal frame whose descriptors and groups stay in the GPU desired slot.
     fn from_gpu(image: &GrayImage, features: Option<ImageFeatures>) -> Result<Self> {
@@ -622,6 +659,7 @@ fn cpu_current(
 }
 
 /// GPU resources of one frame slot (current or desired), sized for one image size.
+#[cfg(feature = "gpu")]
 struct FrameSlot {
     width: u32,
     height: u32,
@@ -632,6 +670,7 @@ struct FrameSlot {
     descriptors: DescriptorBuffers,
 }
 
+#[cfg(feature = "gpu")]
 impl FrameSlot {
     fn new(ctx: &GpuContext, width: u32, height: u32, config: &FrontendConfig) -> Result<Self> {
         let layout = pyramid_layout(width, height, config);
@@ -665,11 +704,13 @@ impl FrameSlot {
 }
 
 /// Words of a `width`×`height` frame packed by [`pack_image_words`].
+#[cfg(feature = "gpu")]
 fn packed_words(width: u32, height: u32) -> u64 {
     (width as u64 * height as u64).div_ceil(4)
 }
 
 /// How the current frame reaches its slot.
+#[cfg(feature = "gpu")]
 enum CurrentFrame<'a, 'f> {
     /// Uploaded from the host.
     Image(&'a GrayImage),
@@ -681,6 +722,7 @@ enum CurrentFrame<'a, 'f> {
     },
 }
 
+#[cfg(feature = "gpu")]
 impl CurrentFrame<'_, '_> {
     fn size(&self) -> (u32, u32) {
         match self {
@@ -691,12 +733,14 @@ impl CurrentFrame<'_, '_> {
 }
 
 /// Keypoints of one image read back from its slot.
+#[cfg(feature = "gpu")]
 struct ImageFeatures {
     layout: PyramidLayout,
     keypoints: Vec<Keypoint>,
 }
 
 /// What one GPU submission gave.
+#[cfg(feature = "gpu")]
 struct GpuOutput {
     /// The current frame's keypoints and matches (empty without a current frame).
     current: RawCurrent,
@@ -707,6 +751,7 @@ struct GpuOutput {
 }
 
 /// The compiled stages and the reusable per-frame resources.
+#[cfg(feature = "gpu")]
 struct GpuEngine {
     ctx: Arc<GpuContext>,
     pyramid: PyramidStage,
@@ -723,6 +768,7 @@ struct GpuEngine {
     desired_ready: bool,
 }
 
+#[cfg(feature = "gpu")]
 impl GpuEngine {
     fn new(ctx: Arc<GpuContext>) -> Result<Self> {
         Ok(Self {
@@ -988,6 +1034,7 @@ impl GpuEngine {
     }
 }
 
+#[cfg(feature = "gpu")]
 fn new_encoder(ctx: &GpuContext) -> wgpu::CommandEncoder {
     ctx.device
         .create_command_encoder(&wgpu::CommandEncoderDescriptor {

@@ -20,9 +20,12 @@
 //! writes (desired index or `u32::MAX`, best distance). The host reads that per-query array and
 //! compacts it into matches ordered by query index.
 
+#[cfg(feature = "gpu")]
 use super::orientation::grid;
 use super::{Descriptor, MatchIndex};
+#[cfg(feature = "gpu")]
 use crate::gpu::{self, GpuContext, Kernel};
+#[cfg(feature = "gpu")]
 use crate::Result;
 
 /// `second` when there is no second candidate: larger than any distance (≤ 256).
@@ -30,6 +33,7 @@ pub const NO_SECOND: u32 = 1 << 16;
 /// Fixed-point scale of the ratio.
 pub const RATIO_ONE: u32 = 1024;
 /// Queries per workgroup.
+#[cfg(feature = "gpu")]
 const WORKGROUP: u32 = 64;
 
 /// The integer ratio `round(ratio · 1024)`, clamped to 0..=4096 (NaN → 0: nothing passes).
@@ -571,15 +575,17 @@ pub fn cpu_match_single_thread(
 }
 
 /// The match parameters as the finalise kernel reads them (uniform, 16 bytes).
+#[cfg(feature = "gpu")]
 #[repr(C)]
 #[derive(Clone, Copy, Debug, bytemuck::Pod, bytemuck::Zeroable)]
-struct MatchParams {
-    ratio_q10: u32,
-    mutual: u32,
-    _pad: [u32; 2],
+pub(crate) struct MatchParams {
+    pub(crate) ratio_q10: u32,
+    pub(crate) mutual: u32,
+    pub(crate) _pad: [u32; 2],
 }
 
 /// The matching stage: two pipelines, made once.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct MatchStage {
     best_two: Kernel,
@@ -588,6 +594,7 @@ pub struct MatchStage {
 
 /// Per-pair scratch and output, allocated once per capacities and reused every frame.
 /// `result` holds per current slot (desired index or `u32::MAX`, best distance).
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct MatchBuffers {
     forward: wgpu::Buffer,
@@ -598,6 +605,7 @@ pub struct MatchBuffers {
     pub capacity_desired: u32,
 }
 
+#[cfg(feature = "gpu")]
 impl MatchBuffers {
     pub fn new(ctx: &GpuContext, capacity_current: u32, capacity_desired: u32) -> Self {
         let (cc, cd) = (capacity_current.max(1), capacity_desired.max(1));
@@ -612,12 +620,16 @@ impl MatchBuffers {
     }
 }
 
+/// The WGSL the matching stage compiles (no shared prelude: it reads descriptors and counts).
+#[cfg(feature = "gpu")]
+pub(crate) const SHADER: &str = include_str!("../../shaders/match.wgsl");
+
+#[cfg(feature = "gpu")]
 impl MatchStage {
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let source = include_str!("../../shaders/match.wgsl");
         Ok(Self {
-            best_two: Kernel::new(ctx, "match best two", source, "best_two")?,
-            finalize: Kernel::new(ctx, "match finalize", source, "finalize")?,
+            best_two: Kernel::new(ctx, "match best two", SHADER, "best_two")?,
+            finalize: Kernel::new(ctx, "match finalize", SHADER, "finalize")?,
         })
     }
 
@@ -704,6 +716,7 @@ pub fn compact(result: &[[u32; 2]]) -> Vec<MatchIndex> {
 }
 
 /// Read back the per-query results of `n_current` queries and compact them.
+#[cfg(feature = "gpu")]
 pub fn read_matches(
     ctx: &GpuContext,
     buffers: &MatchBuffers,
@@ -719,6 +732,7 @@ pub fn read_matches(
 
 /// Read back the current count and every per-query result in one submission, then compact:
 /// for the front end, whose counts live on the GPU. A count above capacity is clamped.
+#[cfg(feature = "gpu")]
 pub fn read_matches_counted(
     ctx: &GpuContext,
     buffers: &MatchBuffers,
@@ -741,6 +755,7 @@ pub fn read_matches_counted(
 }
 
 /// Convenience for tests and benches: upload both sets, match on the GPU, read back.
+#[cfg(feature = "gpu")]
 pub fn run_gpu_match(
     ctx: &GpuContext,
     stage: &MatchStage,
@@ -753,6 +768,7 @@ pub fn run_gpu_match(
 }
 
 /// [`run_gpu_match`] with same-point labels, as [`cpu_match_grouped`] takes them.
+#[cfg(feature = "gpu")]
 pub fn run_gpu_match_grouped(
     ctx: &GpuContext,
     stage: &MatchStage,

@@ -3,6 +3,7 @@
 
 /// The WGSL source of a front-end stage (a file in `shaders/`) with `shaders/common.wgsl` (the
 /// `Level`, `Keypoint`, `DetectLevel` and `DetectParams` structs the stages share) prepended.
+#[cfg(feature = "gpu")]
 macro_rules! wgsl_with_common {
     ($file:literal) => {
         concat!(
@@ -23,5 +24,6 @@ pub use types::*;
 pub mod corners;
 pub mod pyramid;
 pub mod refine;
+#[cfg(feature = "gpu")]
 pub mod scorer_gpu;
 pub mod select;

@@ -13,7 +13,10 @@
 //! `Keypoint::angle_bin` in place and leaves every other field alone.
 
 use super::pattern::ANGLE_BINS;
-use super::{GpuLevel, Keypoint, PyramidLayout};
+#[cfg(feature = "gpu")]
+use super::GpuLevel;
+use super::{Keypoint, PyramidLayout};
+#[cfg(feature = "gpu")]
 use crate::gpu::{self, GpuContext, Kernel};
 use crate::{Error, Result};
 
@@ -207,6 +210,7 @@ pub fn cpu_orientation(
 
 /// Workgroups covering `total` groups, as [x, y, 1] within the per-dimension limit; shaders
 /// linearise them as `wid.y * num_workgroups.x + wid.x`.
+#[cfg(feature = "gpu")]
 pub(crate) fn grid(ctx: &GpuContext, total: u32) -> [u32; 3] {
     let max = ctx.limits.max_compute_workgroups_per_dimension.max(1);
     let total = total.max(1);
@@ -215,23 +219,25 @@ pub(crate) fn grid(ctx: &GpuContext, total: u32) -> [u32; 3] {
 }
 
 /// Keypoints per orientation workgroup (32 lanes each).
+#[cfg(feature = "gpu")]
 const KEYPOINTS_PER_GROUP: u32 = 2;
 
 /// The orientation stage: pipeline and direction table, made once.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct OrientationStage {
     kernel: Kernel,
     directions: wgpu::Buffer,
 }
 
+/// The WGSL the orientation stage compiles.
+#[cfg(feature = "gpu")]
+pub(crate) const SHADER: &str = wgsl_with_common!("orientation.wgsl");
+
+#[cfg(feature = "gpu")]
 impl OrientationStage {
     pub fn new(ctx: &GpuContext) -> Result<Self> {
-        let kernel = Kernel::new(
-            ctx,
-            "orientation",
-            wgsl_with_common!("orientation.wgsl"),
-            "main",
-        )?;
+        let kernel = Kernel::new(ctx, "orientation", SHADER, "main")?;
         let directions = gpu::upload(ctx, "orientation directions", &direction_table());
         Ok(Self { kernel, directions })
     }
@@ -258,6 +264,7 @@ impl OrientationStage {
 }
 
 /// Upload a pyramid as the GPU stages read it: one u32 per pixel, and the level table.
+#[cfg(feature = "gpu")]
 pub fn upload_pyramid(
     ctx: &GpuContext,
     pyramid: &[u8],
@@ -272,6 +279,7 @@ pub fn upload_pyramid(
 }
 
 /// Upload keypoints with room for at least one (no zero-size bindings), and their count.
+#[cfg(feature = "gpu")]
 pub fn upload_keypoints(ctx: &GpuContext, keypoints: &[Keypoint]) -> (wgpu::Buffer, wgpu::Buffer) {
     let mut padded = keypoints.to_vec();
     if padded.is_empty() {
@@ -284,6 +292,7 @@ pub fn upload_keypoints(ctx: &GpuContext, keypoints: &[Keypoint]) -> (wgpu::Buff
 }
 
 /// Convenience for tests and benches: upload, orient on the GPU, read the keypoints back.
+#[cfg(feature = "gpu")]
 pub fn run_gpu_orientation(
     ctx: &GpuContext,
     stage: &OrientationStage,
@@ -315,6 +324,7 @@ pub fn run_gpu_orientation(
 }
 
 /// Every level of `layout` is non-empty and fits `pyramid` (what the shaders assume).
+#[cfg(feature = "gpu")]
 pub(crate) fn check_layout(pyramid: &[u8], layout: &PyramidLayout) -> Result<()> {
     if layout.levels.is_empty() {
         return Err(Error::InvalidInput("pyramid layout has no levels".into()));

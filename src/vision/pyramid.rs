@@ -14,8 +14,11 @@
 //! Levels narrower or lower than [`MIN_LEVEL_SIDE`] (a 31×31 patch rotated by any angle plus the
 //! FAST ring) are left out; an image too small for level 0 has an empty layout.
 
+#[cfg(feature = "gpu")]
 use crate::gpu::{self, GpuContext, Kernel};
-use crate::vision::types::{FrontendConfig, GpuLevel, LevelInfo, PyramidLayout};
+#[cfg(feature = "gpu")]
+use crate::vision::types::GpuLevel;
+use crate::vision::types::{FrontendConfig, LevelInfo, PyramidLayout};
 use crate::{Error, Result};
 
 /// Distance from a level's edge within which no corner is detected: the ORB descriptor pattern
@@ -245,16 +248,18 @@ pub fn pack_image_words(image: &[u8]) -> Vec<u32> {
 }
 
 /// Per-level step parameters of the resample kernel (one uniform buffer per level).
+#[cfg(feature = "gpu")]
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct ResampleStep {
-    level: u32,
-    col_base: u32,
-    row_base: u32,
-    _pad: u32,
+pub(crate) struct ResampleStep {
+    pub(crate) level: u32,
+    pub(crate) col_base: u32,
+    pub(crate) row_base: u32,
+    pub(crate) _pad: u32,
 }
 
 /// GPU buffers of one pyramid, allocated once per image size and reused per frame.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct PyramidBuffers {
     pub layout: PyramidLayout,
@@ -273,6 +278,7 @@ pub struct PyramidBuffers {
     steps: Vec<wgpu::Buffer>,
 }
 
+#[cfg(feature = "gpu")]
 impl PyramidBuffers {
     /// Buffers for `layout`; a pyramid larger than the device's storage binding limit is an error.
     pub fn new(ctx: &GpuContext, layout: &PyramidLayout) -> Result<Self> {
@@ -335,6 +341,7 @@ impl PyramidBuffers {
 }
 
 /// The pyramid kernels, compiled once.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct PyramidStage {
     unpack: Kernel,
@@ -343,9 +350,11 @@ pub struct PyramidStage {
     smooth_columns: Kernel,
 }
 
-const SHADER: &str = wgsl_with_common!("pyramid.wgsl");
+#[cfg(feature = "gpu")]
+pub(crate) const SHADER: &str = wgsl_with_common!("pyramid.wgsl");
 
 /// A bind group with `buffers[i].1` at binding `buffers[i].0` of `kernel`'s group 0.
+#[cfg(feature = "gpu")]
 pub(crate) fn bind_at(
     ctx: &GpuContext,
     kernel: &Kernel,
@@ -367,6 +376,7 @@ pub(crate) fn bind_at(
     })
 }
 
+#[cfg(feature = "gpu")]
 impl PyramidStage {
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         Ok(Self {
@@ -450,6 +460,7 @@ impl PyramidStage {
 }
 
 /// Test/bench helper: upload `image`, build the pyramid on the GPU and read both copies back.
+#[cfg(feature = "gpu")]
 pub fn run_gpu_pyramid(
     ctx: &GpuContext,
     image: &[u8],
@@ -474,6 +485,7 @@ pub fn run_gpu_pyramid(
 }
 
 /// Read a GPU pyramid back as bytes.
+#[cfg(feature = "gpu")]
 pub fn read_pyramid(ctx: &GpuContext, buffers: &PyramidBuffers) -> Result<CpuPyramid> {
     let n = buffers.layout.total_pixels as usize;
     let mut out = gpu::read_buffers::<u32>(ctx, &[(&buffers.raw, n), (&buffers.smooth, n)])?;

@@ -19,24 +19,24 @@ use crate::geometry::scorer::{
 use crate::gpu::{self, GpuContext, Kernel};
 use crate::{Error, Result};
 
-const SHADER: &str = include_str!("../../shaders/score_hypotheses.wgsl");
+pub(crate) const SHADER: &str = include_str!("../../shaders/score_hypotheses.wgsl");
 
 /// Most hypotheses one dispatch scores (larger batches are split).
 pub const MAX_MODELS_PER_DISPATCH: usize = 4096;
 
 #[repr(C)]
 #[derive(Clone, Copy, bytemuck::Pod, bytemuck::Zeroable)]
-struct Params {
-    count: u32,
-    num_models: u32,
-    kind: u32,
-    t2: f32,
+pub(crate) struct Params {
+    pub(crate) count: u32,
+    pub(crate) num_models: u32,
+    pub(crate) kind: u32,
+    pub(crate) t2: f32,
     /// Always 0: the shader XORs products with it so that no driver fuses them (see the shader).
-    zero: u32,
+    pub(crate) zero: u32,
     /// Blocks of the early-rejection test to count inliers in (0: none).
-    blocks: u32,
-    block_len: u32,
-    _pad: u32,
+    pub(crate) blocks: u32,
+    pub(crate) block_len: u32,
+    pub(crate) _pad: u32,
 }
 
 /// Scores hypotheses on the GPU. Buffers are allocated once per scorer (the points buffer

@@ -13,12 +13,18 @@
 //!
 //! `cell_size` is clamped to 1..=4096 (the GPU packs an in-cell index into 24 bits).
 
+#[cfg(feature = "gpu")]
 use crate::gpu::{self, GpuContext, Kernel};
-use crate::vision::corners::{for_each_survivor, level_scores, subpixel_offset, CornerMaps};
+#[cfg(feature = "gpu")]
+use crate::vision::corners::CornerMaps;
+use crate::vision::corners::{for_each_survivor, level_scores, subpixel_offset};
+use crate::vision::pyramid::CpuPyramid;
+#[cfg(feature = "gpu")]
 use crate::vision::pyramid::{
-    bind_at, pack_image_words, read_pyramid, CpuPyramid, PyramidBuffers, PyramidStage,
+    bind_at, pack_image_words, read_pyramid, PyramidBuffers, PyramidStage,
 };
 use crate::vision::types::{FrontendConfig, Keypoint, PyramidLayout};
+#[cfg(feature = "gpu")]
 use crate::Result;
 
 /// The cell side the stages use for `config` (clamped to 1..=4096).
@@ -195,34 +201,37 @@ pub fn same_point_groups(keypoints: &[Keypoint], layout: &PyramidLayout, radius2
 }
 
 /// Uniform parameters shared by the FAST and selection kernels.
+#[cfg(feature = "gpu")]
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct DetectParams {
-    n_levels: u32,
-    threshold: u32,
-    cell_size: u32,
-    per_cell: u32,
-    max_features: u32,
-    total_slots: u32,
-    duplicate_radius2: u32,
-    _pad: u32,
+pub(crate) struct DetectParams {
+    pub(crate) n_levels: u32,
+    pub(crate) threshold: u32,
+    pub(crate) cell_size: u32,
+    pub(crate) per_cell: u32,
+    pub(crate) max_features: u32,
+    pub(crate) total_slots: u32,
+    pub(crate) duplicate_radius2: u32,
+    pub(crate) _pad: u32,
 }
 
 /// One level as the selection kernels see it.
+#[cfg(feature = "gpu")]
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, bytemuck::Pod, bytemuck::Zeroable)]
-struct DetectLevel {
-    width: u32,
-    height: u32,
-    offset: u32,
-    slot_base: u32,
-    cells_x: u32,
-    cells_y: u32,
-    budget: u32,
-    _pad: u32,
+pub(crate) struct DetectLevel {
+    pub(crate) width: u32,
+    pub(crate) height: u32,
+    pub(crate) offset: u32,
+    pub(crate) slot_base: u32,
+    pub(crate) cells_x: u32,
+    pub(crate) cells_y: u32,
+    pub(crate) budget: u32,
+    pub(crate) _pad: u32,
 }
 
 /// GPU buffers of the detection stage for one image size and configuration, reused per frame.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct KeypointBuffers {
     /// `Keypoint` × `capacity`; the first `count` are valid, in the documented order.
@@ -249,6 +258,7 @@ pub struct KeypointBuffers {
     max_cells: [u32; 2],
 }
 
+#[cfg(feature = "gpu")]
 impl KeypointBuffers {
     pub fn new(ctx: &GpuContext, layout: &PyramidLayout, config: &FrontendConfig) -> Result<Self> {
         let cs = cell_size(config);
@@ -335,6 +345,7 @@ impl KeypointBuffers {
 }
 
 /// FAST, suppression and selection kernels, compiled once.
+#[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct DetectStage {
     fast_score: Kernel,
@@ -347,15 +358,20 @@ pub struct DetectStage {
     groups: Kernel,
 }
 
-const FAST_SHADER: &str = wgsl_with_common!("fast.wgsl");
-const SELECT_SHADER: &str = wgsl_with_common!("select.wgsl");
-const GROUPS_SHADER: &str = wgsl_with_common!("groups.wgsl");
+#[cfg(feature = "gpu")]
+pub(crate) const FAST_SHADER: &str = wgsl_with_common!("fast.wgsl");
+#[cfg(feature = "gpu")]
+pub(crate) const SELECT_SHADER: &str = wgsl_with_common!("select.wgsl");
+#[cfg(feature = "gpu")]
+pub(crate) const GROUPS_SHADER: &str = wgsl_with_common!("groups.wgsl");
 
 /// A 2-D grid of 64-wide workgroups covering `n` items (stays under the per-dimension limit).
+#[cfg(feature = "gpu")]
 fn slot_groups(n: u32) -> [u32; 3] {
     gpu::flat_grid(gpu::groups(n, 64))
 }
 
+#[cfg(feature = "gpu")]
 impl DetectStage {
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         Ok(Self {
@@ -503,6 +519,7 @@ impl DetectStage {
 }
 
 /// Everything a GPU detection run produced, read back (for tests and benches).
+#[cfg(feature = "gpu")]
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct GpuDetection {
     pub layout: PyramidLayout,
@@ -514,6 +531,7 @@ pub struct GpuDetection {
 }
 
 /// Test/bench helper: upload `image`, encode pyramid and detection in one submission, read back.
+#[cfg(feature = "gpu")]
 pub fn run_gpu_detect(
     ctx: &GpuContext,
     image: &[u8],

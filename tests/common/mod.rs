@@ -1,11 +1,13 @@
 //! Helpers shared by the integration tests.
 #![allow(dead_code)]
 
+#[cfg(feature = "gpu")]
 use episervo::gpu::GpuContext;
 
 /// A GPU context for a test, or `None` to skip it when no adapter exists (the skip is printed
 /// even when the test passes). With `EPISERVO_REQUIRE_GPU=1` (set by `scripts/test`, hence CI)
 /// a missing adapter fails the test.
+#[cfg(feature = "gpu")]
 pub fn gpu() -> Option<GpuContext> {
     match GpuContext::from_env() {
         Ok(ctx) => Some(ctx),

@@ -9,6 +9,7 @@ mod common;
 mod geometry_bad_input;
 mod geometry_bitangent;
 mod geometry_degeneracy;
+#[cfg(feature = "gpu")]
 mod geometry_motorcycle;
 mod geometry_ransac;
 mod geometry_solvers;

@@ -3,6 +3,7 @@
 
 use crate::common;
 
+#[cfg(feature = "gpu")]
 use std::sync::Arc;
 
 use episervo::benchdata::motorcycle_pair;
@@ -37,6 +38,7 @@ fn motorcycle_matches_agree_with_ground_truth_disparity() {
     assert!(q.precision() >= 0.85, "{q:?}");
 }
 
+#[cfg(feature = "gpu")]
 #[test]
 fn gpu_and_cpu_backends_return_the_same_matches() {
     let Some(ctx) = common::gpu() else { return };
@@ -88,9 +90,9 @@ fn bad_inputs() -> Vec<(&'static str, GrayImage, GrayImage)> {
 
 #[test]
 fn bad_input_gives_empty_results_not_panics() {
-    let gpu_ctx = common::gpu().map(Arc::new);
     let mut frontends = vec![Frontend::new(FrontendConfig::default(), Backend::Cpu).unwrap()];
-    if let Some(ctx) = gpu_ctx {
+    #[cfg(feature = "gpu")]
+    if let Some(ctx) = common::gpu().map(Arc::new) {
         frontends.push(Frontend::with_context(FrontendConfig::default(), ctx).unwrap());
     }
     for frontend in &mut frontends {
@@ -193,4 +195,18 @@ fn matches_follow_a_known_rotation_and_zoom() {
     );
     assert!(n >= 200, "{n} matches");
     assert!(rate >= 0.9, "{:.3} correct", rate);
+}
+
+/// Built without the `gpu` feature, `Backend::Auto` is the CPU backend and `Backend::Gpu` a
+/// typed error that names the feature.
+#[cfg(not(feature = "gpu"))]
+#[test]
+fn without_the_gpu_feature_auto_is_cpu_and_gpu_is_refused() {
+    let auto = Frontend::new(FrontendConfig::default(), Backend::Auto).unwrap();
+    assert_eq!(auto.backend_name(), "cpu");
+    let err = Frontend::new(FrontendConfig::default(), Backend::Gpu)
+        .err()
+        .expect("no GPU backend");
+    assert!(matches!(err, episervo::Error::InvalidConfig(_)), "{err}");
+    assert!(err.to_string().contains("`gpu` feature"), "{err}");
 }
