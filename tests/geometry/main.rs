@@ -14,3 +14,4 @@ mod geometry_motorcycle;
 mod geometry_ransac;
 mod geometry_solvers;
 mod geometry_uncertainty;
+mod layers;
