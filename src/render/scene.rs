@@ -48,8 +48,8 @@ fn cell_hash(seed: u32, scale: u32, ku: u32, kv: u32) -> u32 {
 /// contrast between neighbours (FAST needs 20 grey levels), never a regular checkerboard.
 /// The block scale dominates because the front end keeps the best few corners per grid
 /// cell: a few strong corners per cell are re-selected from another viewpoint, a crowd of
-/// equal fine ones is not (`tests/vision/render.rs`' box pair with 2–5 cm cells: 236–268 matches
-/// with 4:8:4, 188–241 with 8:5:3).
+/// equal fine ones is not (`tests/vision/render.rs`' box pair with 2–5 cm cells: 236–268
+/// matches with 4:8:4, 188–241 with 8:5:3).
 pub fn texture_grey(seed: u32, ku: u32, kv: u32) -> u8 {
     let fine = cell_hash(seed, 0, ku, kv) & 255;
     let mid = cell_hash(seed, 1, ku >> 2, kv >> 2) & 255;
