@@ -10,7 +10,9 @@ mod geometry_bad_input;
 mod geometry_bitangent;
 mod geometry_calibrated;
 mod geometry_degeneracy;
+#[cfg(feature = "gpu")]
 mod geometry_motorcycle;
 mod geometry_ransac;
 mod geometry_solvers;
 mod geometry_uncertainty;
+mod layers;
