@@ -6,17 +6,13 @@
 use crate::common;
 
 use std::path::Path;
-use std::sync::Arc;
 
 use episervo::geometry::calibration::{opencv_yaml, parse_calibration, read_calibration};
 use episervo::geometry::essential::{estimate_essential, recover_pose, refine_essential};
-use episervo::geometry::five_point::five_point;
 use episervo::geometry::gold_standard::MlLoss;
-use episervo::geometry::rng::CounterRng;
-use episervo::geometry::scorer::{CpuScorer, HypothesisScorer, ModelKind, PreparedCorrespondences};
+use episervo::geometry::scorer::CpuScorer;
 use episervo::geometry::synthetic::{Motion, SceneSpec};
 use episervo::geometry::{CalibratedCamera, Distortion, PinholeCamera, RansacConfig};
-use episervo::vision::scorer_gpu::GpuScorer;
 use episervo::Error;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 
@@ -331,56 +327,69 @@ fn essential_input_errors_are_typed() {
 
 /// The GPU scorer scores E hypotheses (F of normalised coordinates, threshold / f) exactly as
 /// the CPU scorer, and RANSAC with either returns the same E.
-#[test]
-fn gpu_and_cpu_scorers_agree_on_essential_hypotheses() {
-    let Some(ctx) = common::gpu() else { return };
-    let lens = euroc();
-    let mut spec = SceneSpec::new(general_motion(), 400, 0.4, 21);
-    spec.camera = lens.pinhole;
-    let pair = spec.generate();
-    let current = lens
-        .normalise_all(&through_lens(&lens, &pair.current))
-        .unwrap();
-    let desired = lens
-        .normalise_all(&through_lens(&lens, &pair.desired))
-        .unwrap();
-    let prepared = PreparedCorrespondences::new(&current, &desired).unwrap();
-    let mut rng = CounterRng::new(9, 1);
-    let mut models = Vec::new();
-    while models.len() < 300 {
-        let mut pick = [0usize; 5];
-        rng.distinct(current.len(), &mut pick);
-        let c: [[f64; 2]; 5] = std::array::from_fn(|k| current[pick[k]]);
-        let d: [[f64; 2]; 5] = std::array::from_fn(|k| desired[pick[k]]);
-        models.extend(five_point(&c, &d));
+#[cfg(feature = "gpu")]
+mod gpu {
+    use std::sync::Arc;
+
+    use episervo::geometry::five_point::five_point;
+    use episervo::geometry::rng::CounterRng;
+    use episervo::geometry::scorer::{HypothesisScorer, ModelKind, PreparedCorrespondences};
+    use episervo::vision::scorer_gpu::GpuScorer;
+
+    use super::*;
+
+    #[test]
+    fn gpu_and_cpu_scorers_agree_on_essential_hypotheses() {
+        let Some(ctx) = common::gpu() else { return };
+        let lens = euroc();
+        let mut spec = SceneSpec::new(general_motion(), 400, 0.4, 21);
+        spec.camera = lens.pinhole;
+        let pair = spec.generate();
+        let current = lens
+            .normalise_all(&through_lens(&lens, &pair.current))
+            .unwrap();
+        let desired = lens
+            .normalise_all(&through_lens(&lens, &pair.desired))
+            .unwrap();
+        let prepared = PreparedCorrespondences::new(&current, &desired).unwrap();
+        let mut rng = CounterRng::new(9, 1);
+        let mut models = Vec::new();
+        while models.len() < 300 {
+            let mut pick = [0usize; 5];
+            rng.distinct(current.len(), &mut pick);
+            let c: [[f64; 2]; 5] = std::array::from_fn(|k| current[pick[k]]);
+            let d: [[f64; 2]; 5] = std::array::from_fn(|k| desired[pick[k]]);
+            models.extend(five_point(&c, &d));
+        }
+        let centred: Vec<[f32; 9]> = models
+            .iter()
+            .map(|m| prepared.centred_model(ModelKind::Fundamental, m))
+            .collect();
+        let threshold = 1.0 / lens.mean_focal_px();
+        let mut cpu = CpuScorer::new();
+        let mut gpu = GpuScorer::new(Arc::new(ctx)).unwrap();
+        cpu.set_correspondences(&prepared).unwrap();
+        gpu.set_correspondences(&prepared).unwrap();
+        let a = cpu
+            .score(ModelKind::Fundamental, &centred, threshold)
+            .unwrap();
+        let b = gpu
+            .score(ModelKind::Fundamental, &centred, threshold)
+            .unwrap();
+        assert_eq!(a, b);
+        assert!(a.iter().any(|s| s.inliers as usize > current.len() / 2));
+        let config = RansacConfig::default();
+        let raw_c = through_lens(&lens, &pair.current);
+        let raw_d = through_lens(&lens, &pair.desired);
+        let on_cpu = estimate_essential(&raw_c, &raw_d, &lens, &lens, &config, &mut cpu).unwrap();
+        let on_gpu = estimate_essential(&raw_c, &raw_d, &lens, &lens, &config, &mut gpu).unwrap();
+        assert_eq!(on_cpu.two_view.matrix, on_gpu.two_view.matrix);
+        assert_eq!(on_cpu.two_view.inliers, on_gpu.two_view.inliers);
+        assert_eq!(on_cpu.pose, on_gpu.pose);
     }
-    let centred: Vec<[f32; 9]> = models
-        .iter()
-        .map(|m| prepared.centred_model(ModelKind::Fundamental, m))
-        .collect();
-    let threshold = 1.0 / lens.mean_focal_px();
-    let mut cpu = CpuScorer::new();
-    let mut gpu = GpuScorer::new(Arc::new(ctx)).unwrap();
-    cpu.set_correspondences(&prepared).unwrap();
-    gpu.set_correspondences(&prepared).unwrap();
-    let a = cpu
-        .score(ModelKind::Fundamental, &centred, threshold)
-        .unwrap();
-    let b = gpu
-        .score(ModelKind::Fundamental, &centred, threshold)
-        .unwrap();
-    assert_eq!(a, b);
-    assert!(a.iter().any(|s| s.inliers as usize > current.len() / 2));
-    let config = RansacConfig::default();
-    let raw_c = through_lens(&lens, &pair.current);
-    let raw_d = through_lens(&lens, &pair.desired);
-    let on_cpu = estimate_essential(&raw_c, &raw_d, &lens, &lens, &config, &mut cpu).unwrap();
-    let on_gpu = estimate_essential(&raw_c, &raw_d, &lens, &lens, &config, &mut gpu).unwrap();
-    assert_eq!(on_cpu.two_view.matrix, on_gpu.two_view.matrix);
-    assert_eq!(on_cpu.two_view.inliers, on_gpu.two_view.inliers);
-    assert_eq!(on_cpu.pose, on_gpu.pose);
 }
 
+#[cfg(feature = "cli")]
 fn episervo(args: &[&str]) -> std::process::Output {
     std::process::Command::new(env!("CARGO_BIN_EXE_episervo"))
         .args(args)
@@ -390,6 +399,7 @@ fn episervo(args: &[&str]) -> std::process::Output {
 
 /// `estimate --model essential` on the EuRoC pair: the documented fields, a pose close to the
 /// ground truth (data/README.md: unit t ±(0.2422, −0.2330, 0.9418), rotation 2.7021°).
+#[cfg(feature = "cli")]
 #[test]
 fn cli_estimate_essential_on_the_euroc_pair() {
     let (f1, f2) = (
@@ -469,6 +479,7 @@ fn cli_estimate_essential_on_the_euroc_pair() {
     );
 }
 
+#[cfg(feature = "cli")]
 #[test]
 fn cli_calibrated_errors() {
     let (f1, f2) = (
