@@ -31,3 +31,8 @@ pub mod vision;
 mod shader_tests;
 
 pub use error::{Error, Result};
+
+/// The README's code blocks, compiled as doctests so that the library snippets stay true.
+#[doc = include_str!("../README.md")]
+#[cfg(doctest)]
+pub struct ReadmeDoctests;
