@@ -107,7 +107,7 @@ impl StereoModel {
     }
 
     /// The fundamental matrix of the pair from its calibration, in the crate's order
-    /// `x₂ᵀ F x₁ = 0` (camera 1 = current, camera 2 = desired): F = K₂⁻ᵀ [t]× R K₁⁻¹ with
+    /// `x₂ᵀ F x₁ = 0` (camera 1 = current, camera 2 = desired): F = K₂⁻ᵀ \[t\]× R K₁⁻¹ with
     /// (R, t) the pose of camera 1 in camera 2's frame.
     pub fn fundamental(&self) -> Result<Matrix3<f64>> {
         let c2_from_c1 =

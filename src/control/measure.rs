@@ -51,7 +51,7 @@ pub fn bitangents(current: &[[f64; 2]], desired: &[[f64; 2]]) -> Option<Bitangen
 /// How far the pair is from a pure translation (the auto-epipolar condition, all bitangents
 /// through one point e): the RMS pixel distance of each current point from the line through
 /// its desired point and e, for the best e. That is the Sampson-style error of the
-/// pure-translation model F = [e]×, solved by reweighted least squares on the bitangents
+/// pure-translation model F = \[e\]×, solved by reweighted least squares on the bitangents
 /// (each weighted by its length, so short, noisy bitangents count little) and refitted on the
 /// best 80 % so that a few false matches do not dominate. Returns the residual (px) and e
 /// (unit homogeneous, in the toolkit's normalised frame `b.normalization`).

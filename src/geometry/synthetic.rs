@@ -1,7 +1,7 @@
 //! Seeded synthetic two-view scenes with known K, R, t for tests, benches and peer comparisons.
 //!
 //! Motion convention: `X_desired = R · X_current + t` (`desired_from_current`), camera frame
-//! x right, y down, z forward. Then E = [t]ₓ R, F = K⁻ᵀ E K⁻¹ (so `x_dᵀ F x_c = 0`), the epipole
+//! x right, y down, z forward. Then E = \[t\]ₓ R, F = K⁻ᵀ E K⁻¹ (so `x_dᵀ F x_c = 0`), the epipole
 //! in the desired image is K·t and the one in the current image K·Rᵀ·t.
 
 use nalgebra::{Matrix3, Rotation3, Unit, Vector3};
@@ -34,7 +34,7 @@ impl Motion {
         }
     }
 
-    /// The essential matrix [t]ₓ R.
+    /// The essential matrix \[t\]ₓ R.
     pub fn essential(&self) -> Matrix3<f64> {
         self.translation.cross_matrix() * self.rotation.matrix()
     }

@@ -802,7 +802,7 @@ fn by_tile_rows<T: Send>(
 }
 
 /// Render `scene` seen by `camera` on the CPU (tile rows in parallel). Bit for bit what
-/// [`super::GpuRenderer`] produces.
+/// `GpuRenderer` produces.
 pub fn render_cpu(
     scene: &RenderScene,
     camera: &RenderCamera,

@@ -2,7 +2,7 @@
 //!
 //! A scene is a list of parallelograms with a procedural, seeded grey texture
 //! ([`scene::texture_grey`]); a [`RenderCamera`] is a posed pinhole camera. Two renderers give
-//! the same frame bit for bit: [`render_cpu`] (the reference) and [`GpuRenderer`]
+//! the same frame bit for bit: [`render_cpu`] (the reference) and `GpuRenderer` (feature `gpu`)
 //! (shaders/render.wgsl, one invocation per packed 4-pixel word, no atomics).
 //!
 //! Semantics, shared by both:

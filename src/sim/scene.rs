@@ -10,7 +10,7 @@ pub struct Scene {
 }
 
 impl Scene {
-    /// `count` points uniform in the box [x_range] × [y_range] × [z_range] (metres).
+    /// `count` points uniform in the box `x_range` × `y_range` × `z_range` (metres).
     pub fn random_box(
         seed: u64,
         count: usize,

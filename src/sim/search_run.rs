@@ -8,7 +8,7 @@
 //!
 //! The search starts with the object outside the mobile camera's field of view, the case the
 //! paper exists for: the camera is placed near the object, off the fixed camera's ray, and
-//! looks away from it (see [`mobile_start`]). Both sensing modes draw the same world and the same start
+//! looks away from it (see `mobile_start`). Both sensing modes draw the same world and the same start
 //! from a seed.
 
 use std::time::Instant;

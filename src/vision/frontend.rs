@@ -21,7 +21,7 @@
 //! timed over both images; it leaves `desired` as the kept goal frame. Results are bit-identical
 //! whichever way a pair is matched.
 //!
-//! [`Frontend::match_current_encoded`] takes a current frame that is made on the GPU (a render,
+//! `Frontend::match_current_encoded` (feature `gpu`) takes a current frame that is made on the GPU (a render,
 //! a camera upload): the caller's closure records the commands writing the packed frame into the
 //! current slot's input buffer, the front end records its stages on the same encoder, submits
 //! once, and reads the frame back with the keypoints and match results (one wait) for the

@@ -1,5 +1,5 @@
 //! Detection stage: FAST corners on every level, then a spatially spread, deterministic choice of
-//! at most `max_features` of them, on the GPU ([`DetectStage`]) and the CPU ([`cpu_detect`]).
+//! at most `max_features` of them, on the GPU (`DetectStage`) and the CPU ([`cpu_detect`]).
 //!
 //! Selection, with corners ordered by (score desc, y, x) within a level:
 //! 1. each level is cut into `cell_size`² cells (from its top-left pixel); a cell keeps its best
@@ -78,7 +78,7 @@ fn plan_levels(ranked: &[Vec<(u32, u32)>], budgets: &[u32], max_features: u32) -
     kept
 }
 
-/// CPU backend of the detection stage: the same keypoints, in the same order, as [`DetectStage`].
+/// CPU backend of the detection stage: the same keypoints, in the same order, as `DetectStage`.
 /// A pyramid that does not match `layout` gives no keypoints.
 pub fn cpu_detect(
     pyramid: &CpuPyramid,
@@ -147,7 +147,7 @@ pub fn cpu_detect(
 }
 
 /// Same-point group label of every keypoint of a detection (ordered by level, as
-/// [`cpu_detect`] and [`DetectStage`] write them): the lowest index of a keypoint on the next
+/// [`cpu_detect`] and `DetectStage` write them): the lowest index of a keypoint on the next
 /// finer level whose level-0 centre lies within `radius2 / 2` pixels of the keypoint's own level
 /// along both axes, else the keypoint's own index. With integer level pixels and the level
 /// widths `w` (own) and `w_f` (finer), "within" is `|(2x + 1)·w_f − (2x_f + 1)·w| ≤ radius2·w_f`
