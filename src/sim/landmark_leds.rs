@@ -22,13 +22,11 @@ use image::GrayImage;
 
 use super::binocular_pixels::flat_seed;
 use super::landmark_run::{self, GOAL_RADIUS_M, PLANE_HEIGHT_M};
-use super::pixel_loop::run_pixel_loop;
 use super::pixel_scenarios::{
-    figures, into_loop_result, law_camera, loop_config, pixel_frontend_config, scaled_camera,
-    PixelOptions, PixelScene,
+    law_camera, loop_config, pixel_frontend_config, scaled_camera, PixelOptions, PixelScene,
 };
 use super::runner::Base;
-use super::scenario::{finish, ScenarioOptions, ScenarioRun};
+use super::scenario::{ScenarioOptions, ScenarioRun};
 use super::scene::Scene;
 use crate::control::landmark_fov::{LandmarkFov, LandmarkFovGains};
 use crate::geometry::PinholeCamera;
@@ -295,31 +293,16 @@ pub fn run(options: &ScenarioOptions, pixel: &PixelOptions) -> Result<ScenarioRu
         options.seed,
     );
     config.markers = Some(detect_leds);
-    let result = run_pixel_loop(&config, &camera, &scene.render, start, &mut pipeline)?;
-    let backend = pipeline.frontend().backend_name();
-    let extras = figures(pixel, &result, backend);
-    let (loop_result, pixel_result) = into_loop_result(result);
-    let centre = (0.0, GOAL_RADIUS_M);
-    let mut run = finish(
-        landmark_run::NAME,
+    super::landmark_pixels::run_landmark_loop(
         options,
+        pixel,
+        &config,
+        &camera,
+        &scene,
         start,
-        &scene.landmarks,
-        loop_result,
-        pipeline.law(),
-        super::pixel_scenarios::pixel_tolerances((
-            landmark_run::POSITION_TOLERANCE_M,
-            landmark_run::HEADING_TOLERANCE_DEG,
-        )),
-        landmark_run::panels(),
-        vec![
-            (centre, GOAL_RADIUS_M),
-            (centre, gains.r_max_factor * GOAL_RADIUS_M),
-        ],
-        [pixel.width, pixel.height],
-    );
-    run.attach_pixels(extras, pixel_result);
-    Ok(run)
+        &gains,
+        &mut pipeline,
+    )
 }
 
 #[cfg(test)]

@@ -29,7 +29,7 @@
 //!   the robot about it; 0.6 m spans 127 px at r*.
 
 use super::landmark_run::{self, GOAL_RADIUS_M, PLANE_HEIGHT_M};
-use super::pixel_loop::run_pixel_loop;
+use super::pixel_loop::{run_pixel_loop, PixelLoopConfig};
 use super::pixel_scenarios::{
     figures, into_loop_result, law_camera, loop_config, pipeline, scaled_camera, PixelOptions,
     PixelScene,
@@ -40,7 +40,7 @@ use super::scenario::{finish, ScenarioOptions, ScenarioRun};
 use super::scene::Scene;
 use crate::control::landmark_fov::{LandmarkFov, LandmarkFovGains};
 use crate::geometry::PinholeCamera;
-use crate::pipeline::GeometryModel;
+use crate::pipeline::{GeometryModel, ServoPipeline};
 use crate::render::RenderScene;
 use crate::{Error, Result};
 
@@ -225,7 +225,32 @@ pub fn run(options: &ScenarioOptions, pixel: &PixelOptions) -> Result<ScenarioRu
         400.0,
         options.seed,
     );
-    let result = run_pixel_loop(&config, &camera, &scene.render, start, &mut pipeline)?;
+    run_landmark_loop(
+        options,
+        pixel,
+        &config,
+        &camera,
+        &scene,
+        start,
+        &gains,
+        &mut pipeline,
+    )
+}
+
+/// Runs the pixel loop of `landmark-fov` (either landmark) from `start` and summarises it as
+/// points mode does, with twice its tolerances and the annulus drawn.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn run_landmark_loop(
+    options: &ScenarioOptions,
+    pixel: &PixelOptions,
+    config: &PixelLoopConfig,
+    camera: &PinholeCamera,
+    scene: &PixelScene,
+    start: PlanarPose,
+    gains: &LandmarkFovGains,
+    pipeline: &mut ServoPipeline,
+) -> Result<ScenarioRun> {
+    let result = run_pixel_loop(config, camera, &scene.render, start, pipeline)?;
     let backend = pipeline.frontend().backend_name();
     let extras = figures(pixel, &result, backend);
     let (loop_result, pixel_result) = into_loop_result(result);
