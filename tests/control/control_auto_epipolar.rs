@@ -100,3 +100,61 @@ fn gains_at_or_below_zero_are_rejected() {
     let err = run_auto_epipolar(&ScenarioOptions::default(), &gains).unwrap_err();
     assert!(err.to_string().contains("depth_gain"), "{err}");
 }
+
+/// How well 1 px of noise in the goal image alone lets phase 4 see depth: the radial part of
+/// `parallax_error_fit` at the goal (zero depth offset), the current frames averaged over 200
+/// noisy draws, exact parallaxes, for 20 random scenes of the scenario's kind (12 points in
+/// x ±0.5, y ±0.35, depth 0.9–4 m, f = 240 px). What remains is the goal image's fixed noise,
+/// which no averaging of current frames removes. docs/faults.md quotes the figures.
+#[test]
+#[ignore = "report: cargo test --release --test control control_auto_epipolar::depth_bias_from_goal_image_noise_report -- --ignored --nocapture"]
+fn depth_bias_from_goal_image_noise_report() {
+    use episervo::control::measure::parallax_error_fit;
+    use episervo::geometry::rng::SplitMix64;
+    let gauss = |r: &mut SplitMix64| {
+        let (u, v) = (r.next_f64().max(1e-12), r.next_f64());
+        (-2.0 * u.ln()).sqrt() * (2.0 * std::f64::consts::PI * v).cos()
+    };
+    let (f, centre, sigma) = (240.0, [159.5, 119.5], 1.0);
+    let project = |p: &[f64; 3]| [centre[0] + f * p[0] / p[2], centre[1] + f * p[1] / p[2]];
+    let mut biases_mm = Vec::new();
+    for seed in 1..=20u64 {
+        let mut r = SplitMix64::new(seed);
+        let scene: Vec<[f64; 3]> = (0..12)
+            .map(|_| {
+                let (x, y, z) = (r.next_f64(), r.next_f64(), r.next_f64());
+                [x - 0.5, 0.7 * (y - 0.5), 0.9 + 3.1 * z]
+            })
+            .collect();
+        let goal: Vec<[f64; 2]> = scene
+            .iter()
+            .map(|p| {
+                let d = project(p);
+                [d[0] + sigma * gauss(&mut r), d[1] + sigma * gauss(&mut r)]
+            })
+            .collect();
+        let mut depth_m = Vec::new();
+        for _ in 0..200 {
+            let features: Vec<(f64, [f64; 2], [f64; 2])> = scene
+                .iter()
+                .zip(&goal)
+                .map(|(p, d)| {
+                    let c = project(p);
+                    let c = [c[0] + sigma * gauss(&mut r), c[1] + sigma * gauss(&mut r)];
+                    (-f / p[2], c, *d)
+                })
+                .collect();
+            if let Some((_, _, c)) = parallax_error_fit(&features, centre) {
+                depth_m.push(-c * f);
+            }
+        }
+        assert!(depth_m.len() > 150, "seed {seed}: the fit failed too often");
+        biases_mm.push(1000.0 * depth_m.iter().sum::<f64>() / depth_m.len() as f64);
+    }
+    let rms = (biases_mm.iter().map(|b| b * b).sum::<f64>() / 20.0).sqrt();
+    let worst = biases_mm.iter().fold(0.0f64, |m, b| m.max(b.abs()));
+    let beyond = biases_mm.iter().filter(|b| b.abs() > 20.0).count();
+    println!("depth bias at the goal from 1 px goal-image noise, 20 scenes (mm): {biases_mm:.1?}");
+    println!("rms {rms:.1} mm, worst {worst:.1} mm, {beyond} of 20 beyond 20 mm");
+    assert!(rms > 0.0);
+}
