@@ -10,7 +10,9 @@ use std::path::Path;
 /// A dense disparity map; `f32::INFINITY` (or any non-finite value) marks an unknown pixel.
 #[derive(Clone, Debug)]
 pub struct DisparityMap {
+    /// Width (px).
     pub width: usize,
+    /// Height (px).
     pub height: usize,
     /// Row-major, top row first.
     pub values: Vec<f32>,
@@ -91,6 +93,7 @@ impl DisparityMap {
 /// How a set of matches on a rectified pair agrees with the disparity ground truth.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct RectifiedMatchQuality {
+    /// Matches scored.
     pub matches: usize,
     /// Matches whose current pixel has a known disparity.
     pub with_ground_truth: usize,
@@ -99,6 +102,7 @@ pub struct RectifiedMatchQuality {
 }
 
 impl RectifiedMatchQuality {
+    /// `correct / with_ground_truth`; 0 when no match has ground truth.
     pub fn precision(&self) -> f64 {
         if self.with_ground_truth == 0 {
             0.0

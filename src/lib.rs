@@ -10,6 +10,7 @@
 // `!(x > 0.0)` is the idiom this crate uses to reject NaN together with out-of-range values;
 // rewriting it with `partial_cmp` would hide that intent rather than show it.
 #![allow(clippy::neg_cmp_op_on_partial_ord)]
+#![warn(missing_docs)]
 
 pub mod benchdata;
 pub mod control;

@@ -4,12 +4,14 @@ use image::{GrayImage, Rgb, RgbImage};
 
 /// The current image on the left, the desired image on the right, on one canvas.
 pub struct SideBySide {
+    /// The picture: current image at x = 0, desired image at `desired_offset_x`; unused area black.
     pub canvas: RgbImage,
     /// Horizontal offset of the desired image on the canvas.
     pub desired_offset_x: u32,
 }
 
 impl SideBySide {
+    /// Both images in grey on one canvas as wide as both together and as tall as the taller.
     pub fn new(current: &GrayImage, desired: &GrayImage) -> Self {
         let width = current.width() + desired.width();
         let height = current.height().max(desired.height()).max(1);

@@ -39,7 +39,9 @@ pub enum GeometryModel {
 /// The estimator settings of a pipeline.
 #[derive(Debug, Clone)]
 pub struct PipelineConfig {
+    /// F or H.
     pub model: GeometryModel,
+    /// The RANSAC settings of the estimate (validated by [`ServoPipeline::new`]).
     pub ransac: RansacConfig,
     /// Hand the law only the estimate's inliers (all matches when the estimate fails).
     pub inliers_only: bool,
@@ -79,8 +81,11 @@ impl Default for PipelineConfig {
 /// Wall-clock milliseconds of one step's stages (for summaries, never for recorded steps).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct StepTimings {
+    /// Front end: matching the current frame against the goal.
     pub frontend_ms: f64,
+    /// Two-view estimate (F or H) on the matches.
     pub estimate_ms: f64,
+    /// The control law's step.
     pub control_ms: f64,
 }
 
@@ -88,7 +93,12 @@ pub struct StepTimings {
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Hold {
     /// Fewer usable correspondences than `min_observations`.
-    TooFewObservations { got: usize, needed: usize },
+    TooFewObservations {
+        /// Usable correspondences this step.
+        got: usize,
+        /// The pipeline's `min_observations`.
+        needed: usize,
+    },
 }
 
 impl std::fmt::Display for Hold {
@@ -104,6 +114,8 @@ impl std::fmt::Display for Hold {
 /// Everything one step measured and decided.
 #[derive(Debug, Clone)]
 pub struct StepReport {
+    /// What the robot should execute: the law's command, or zero when the step held or the law
+    /// halted or finished.
     pub command: ServoCommand,
     /// The law's phase after the step.
     pub phase: &'static str,
@@ -123,6 +135,7 @@ pub struct StepReport {
     pub over_budget: bool,
     /// The law's own measurements.
     pub signals: Vec<(&'static str, f64)>,
+    /// Wall-clock time per stage (not deterministic).
     pub timings: StepTimings,
 }
 
@@ -154,6 +167,9 @@ pub struct ServoPipeline {
 }
 
 impl ServoPipeline {
+    /// A pipeline from a front end, estimator settings and a law; `Error::InvalidConfig` if the
+    /// RANSAC settings do not validate, the step budget is not positive or `min_observations` is 0.
+    /// Set the goal with [`ServoPipeline::set_goal`] before the first step.
     pub fn new(
         frontend: Frontend,
         config: PipelineConfig,
@@ -193,6 +209,7 @@ impl ServoPipeline {
         Ok(())
     }
 
+    /// The front end.
     pub fn frontend(&self) -> &Frontend {
         &self.frontend
     }
@@ -203,6 +220,7 @@ impl ServoPipeline {
         self.frontend.gpu_context()
     }
 
+    /// The control law.
     pub fn law(&self) -> &dyn Controller {
         &*self.law
     }

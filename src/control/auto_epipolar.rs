@@ -69,7 +69,9 @@ pub struct AutoEpipolarGains {
     pub yaw_filter: f64,
     /// Phase 2 keeps correcting the heading while |τ| is above this.
     pub yaw_observable_parallelism: f64,
+    /// Speed cap (m/s).
     pub max_speed_mps: f64,
+    /// Yaw rate cap (rad/s).
     pub max_yaw_rate_rps: f64,
 }
 
@@ -97,6 +99,8 @@ impl Default for AutoEpipolarGains {
 }
 
 impl AutoEpipolarGains {
+    /// Checks that every gain is finite and > 0, that both filters are at most 1 and that the
+    /// keep-in-view release lies above its margin; `Error::InvalidConfig` otherwise.
     pub fn validate(&self) -> Result<()> {
         check_positive(&[
             ("rotation_gain", self.rotation_gain),
@@ -197,6 +201,7 @@ const REFINE_MAX_STEPS: u32 = 150;
 const PARALLAX_KEY_TOLERANCE_PX: f64 = 0.5;
 
 impl AutoEpipolar {
+    /// The law in its first phase (rotation); `Error::InvalidConfig` if the gains do not validate.
     pub fn new(gains: AutoEpipolarGains) -> Result<Self> {
         gains.validate()?;
         Ok(Self {

@@ -98,10 +98,12 @@ impl DepthPosterior {
         })
     }
 
+    /// Number of depth bins over the segment.
     pub fn bins(&self) -> usize {
         self.probabilities.len()
     }
 
+    /// Width of one bin (m).
     pub fn bin_width_m(&self) -> f64 {
         self.length_m / self.bins() as f64
     }
@@ -111,6 +113,7 @@ impl DepthPosterior {
         (i as f64 + 0.5) * self.bin_width_m()
     }
 
+    /// Probability of each bin, near end first; sums to 1.
     pub fn probabilities(&self) -> &[f64] {
         &self.probabilities
     }
@@ -293,6 +296,7 @@ impl Default for DepthStop {
 }
 
 impl DepthStop {
+    /// Whether the posterior meets every condition above, so the search may stop.
     pub fn reached(&self, posterior: &DepthPosterior) -> bool {
         (!self.require_coverage || posterior.segment_covered())
             && posterior.support_near_map(1) >= self.min_support_matches

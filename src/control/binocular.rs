@@ -31,6 +31,7 @@ use crate::{Error, Result};
 /// A calibrated (or approximately calibrated) camera pair: the binocular model `G`.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct StereoModel {
+    /// The two cameras, in the order of the pair's detections (camera 1 first).
     pub cameras: [PosedCamera; 2],
 }
 
@@ -225,6 +226,7 @@ pub enum BinocularStatus {
 pub struct BinocularCommand {
     /// End-effector velocity `u` (world frame, m/s).
     pub velocity_m_s: Vector3<f64>,
+    /// The law's phase at this step.
     pub status: BinocularStatus,
     /// ‖ȳ‖ (pixels), NaN when a detection is missing.
     pub image_error_px: f64,
@@ -253,10 +255,13 @@ pub struct BinocularServo {
     pub model: StereoModel,
     /// Fundamental matrix of the pair (`x₂ᵀ F x₁ = 0`), estimated once from scene points.
     pub fundamental: Matrix3<f64>,
+    /// The law's gains.
     pub gains: BinocularGains,
 }
 
 impl BinocularServo {
+    /// The law for a model, a pair fundamental matrix and gains: `Error::InvalidConfig` unless
+    /// every gain is positive, `Error::InvalidInput` if the matrix is zero or not finite.
     pub fn new(
         model: StereoModel,
         fundamental: Matrix3<f64>,

@@ -44,6 +44,7 @@ pub struct SearchSetup {
     pub mobile: PinholeCamera,
     /// Distance from the fixed camera to the segment's first end point, along the ray.
     pub segment_near_m: f64,
+    /// Length of the search segment along the ray (m), from `segment_near_m` on.
     pub segment_length_m: f64,
 }
 
@@ -64,6 +65,7 @@ pub struct SearchGains {
     pub endpoint_threshold: f64,
     /// Caps on the screw (the whole screw is scaled, so the task directions are kept).
     pub max_linear_m_s: f64,
+    /// Cap on the angular part of the screw (rad/s); `max_linear_m_s` caps the linear part (m/s).
     pub max_angular_rad_s: f64,
     /// Depth bins over the segment (paper: 50 over 1.5 m).
     pub bins: usize,
@@ -100,9 +102,17 @@ pub enum SearchPhase {
     /// Primary task only: bringing the epipolar line to the centre, horizontal.
     Centring,
     /// Secondary task on: centring the given end point (0 = near, 1 = far).
-    Scanning { endpoint: usize, sweep: usize },
+    Scanning {
+        /// The end point being centred: 0 = near, 1 = far.
+        endpoint: usize,
+        /// Near-to-far sweeps completed before this one, from 0 up to `max_sweeps − 1`.
+        sweep: usize,
+    },
     /// Stopped: the posterior passed its threshold (or the sweeps ran out).
-    Done { converged: bool },
+    Done {
+        /// True when the stop rule was met, false when the sweeps ran out.
+        converged: bool,
+    },
 }
 
 /// What the robot measures at one step.
@@ -123,8 +133,11 @@ pub struct SearchObservation<'a> {
 pub struct SearchOutput {
     /// Mobile camera velocity screw `(v, ω)` in the camera frame.
     pub screw: Vector6<f64>,
+    /// The phase after this step.
     pub phase: SearchPhase,
+    /// The pick's epipolar line in the mobile image (normalised coordinates, `sin θ ≥ 0`).
     pub line: ImageLine,
+    /// Primary task error `e₁ = (ρ, θ − π/2)`: zero when the line is centred and horizontal.
     pub primary_error: [f64; 2],
     /// `e₂` when scanning.
     pub secondary_error: Option<[f64; 2]>,
@@ -137,13 +150,18 @@ pub struct SearchOutput {
 /// The search segment of a pick: its end points and unit direction (world frame).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SearchSegment {
+    /// Near end point (world frame, m).
     pub near: Point3<f64>,
+    /// Far end point (world frame, m).
     pub far: Point3<f64>,
+    /// Unit direction of the ray, near to far (world frame).
     pub direction: Vector3<f64>,
+    /// Length of the segment (m).
     pub length_m: f64,
 }
 
 impl SearchSegment {
+    /// The point at `depth_m` along the segment from its near end (world frame).
     pub fn point_at(&self, depth_m: f64) -> Point3<f64> {
         self.near + self.direction * depth_m
     }
@@ -262,9 +280,13 @@ const PAN_COS: f64 = 0.26;
 /// The search law with its depth posterior.
 #[derive(Clone, Debug)]
 pub struct EpipolarSearch {
+    /// Where the fixed and mobile cameras are and how far the segment reaches.
     pub setup: SearchSetup,
+    /// The law's gains.
     pub gains: SearchGains,
+    /// How a matched depth updates the posterior.
     pub likelihood: DepthLikelihood,
+    /// When the search stops.
     pub stop: DepthStop,
     phase: SearchPhase,
     posterior: DepthPosterior,
@@ -277,6 +299,9 @@ pub struct EpipolarSearch {
 }
 
 impl EpipolarSearch {
+    /// The law for a pick (pixel in the fixed image), in its centring phase with a uniform
+    /// posterior over `gains.bins` bins. Errors: the pick outside the fixed image or an unusable
+    /// segment, gains or likelihood.
     pub fn new(
         setup: SearchSetup,
         gains: SearchGains,
@@ -322,10 +347,12 @@ impl EpipolarSearch {
         })
     }
 
+    /// The current phase.
     pub fn phase(&self) -> SearchPhase {
         self.phase
     }
 
+    /// The depth posterior so far.
     pub fn posterior(&self) -> &DepthPosterior {
         &self.posterior
     }

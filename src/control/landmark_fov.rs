@@ -68,7 +68,9 @@ pub struct LandmarkFovGains {
     pub k_image: f64,
     /// Annulus: r_max = this × r* (the paper uses 2).
     pub r_max_factor: f64,
+    /// Speed cap (m/s).
     pub max_speed_mps: f64,
+    /// Yaw rate cap (rad/s).
     pub max_yaw_rate_rps: f64,
 }
 
@@ -90,6 +92,8 @@ impl Default for LandmarkFovGains {
 }
 
 impl LandmarkFovGains {
+    /// Checks that every gain is finite and > 0 and that `r_max_factor` > 1; `Error::InvalidConfig`
+    /// otherwise.
     pub fn validate(&self) -> Result<()> {
         check_positive(&[
             ("lambda_v", self.lambda_v),
@@ -127,10 +131,12 @@ pub enum Mode {
     Radial,
     /// Final local image-based feedback on the landmark's image.
     ImageFeedback,
+    /// Finished: the landmark's image is at its goal; commands zero.
     Done,
 }
 
 impl Mode {
+    /// Short human-readable name, numbered as in the paper (for logs and plots).
     pub fn name(self) -> &'static str {
         match self {
             Mode::RotateToBackEdge => "1 rotate to back edge",
@@ -313,6 +319,7 @@ impl LandmarkFov {
         })
     }
 
+    /// The current mode.
     pub fn mode(&self) -> Mode {
         self.mode
     }

@@ -25,14 +25,19 @@ use crate::{Error, Result};
 /// A line of the image, in normalised coordinates, with `sin θ ≥ 0`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct ImageLine {
+    /// Signed distance `ρ` of the line from the principal point (normalised units): `x cos θ + y
+    /// sin θ = ρ`.
     pub rho: f64,
+    /// Angle `θ` of the line's normal (rad), in [0, π] so that `sin θ ≥ 0`.
     pub theta_rad: f64,
 }
 
 /// A 3-D line in the camera frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CameraLine {
+    /// A point on the line (camera frame, m).
     pub point: Point3<f64>,
+    /// Direction of the line (camera frame).
     pub direction: Vector3<f64>,
 }
 

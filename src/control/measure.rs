@@ -10,8 +10,11 @@ use crate::geometry::bitangent::Bitangents;
 /// Epipoles of the current and desired images (pixels, homogeneous unit vectors).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Epipoles {
+    /// Epipole in the current image: `F · e_current = 0`.
     pub current: nalgebra::Vector3<f64>,
+    /// Epipole in the desired image: `Fᵀ · e_desired = 0`.
     pub desired: nalgebra::Vector3<f64>,
+    /// Inliers of the RANSAC fit of F.
     pub inliers: usize,
 }
 
@@ -298,6 +301,8 @@ pub fn robust_spread(points: &[[f64; 2]]) -> Option<f64> {
     Some(median(&mut d))
 }
 
+/// Median of the values (mean of the middle two for an even count); NaN when empty. Sorts `values`
+/// in place.
 pub fn median(values: &mut [f64]) -> f64 {
     values.sort_by(f64::total_cmp);
     let n = values.len();

@@ -21,10 +21,15 @@ use crate::Result;
 /// (some matches may be wrong), and the image size.
 #[derive(Debug, Clone, Default)]
 pub struct Observation {
+    /// Time since the start of the run (s).
     pub time_s: f64,
+    /// Matched pixels in the current image (px).
     pub current: Vec<[f64; 2]>,
+    /// The same matches in the desired (goal) image (px), `desired[i] ↔ current[i]`.
     pub desired: Vec<[f64; 2]>,
+    /// Image width (px).
     pub image_width: u32,
+    /// Image height (px).
     pub image_height: u32,
 }
 
@@ -41,6 +46,7 @@ pub struct Command {
 }
 
 impl Command {
+    /// Standstill.
     pub const ZERO: Command = Command {
         forward_mps: 0.0,
         lateral_mps: 0.0,
@@ -61,14 +67,18 @@ impl Command {
 /// (an end effector), or a 6-DOF camera twist. What a pipeline hands the robot's driver.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum ServoCommand {
+    /// Velocity of a planar base (see [`Command`]).
     Planar(Command),
     /// Velocity of a point (the end effector), m/s, in the world (robot base) frame.
     Point {
+        /// x, y, z components.
         velocity_mps: [f64; 3],
     },
     /// Camera twist in the camera frame: linear m/s and angular rad/s.
     Twist {
+        /// x, y, z components (m/s).
         linear_mps: [f64; 3],
+        /// x, y, z components (rad/s).
         angular_rps: [f64; 3],
     },
 }
@@ -98,6 +108,7 @@ impl From<Command> for ServoCommand {
 /// What a law returns at each step.
 #[derive(Debug, Clone, Default)]
 pub struct ControlOutput {
+    /// Velocity command for the planar base; zero when `halt` is set.
     pub command: Command,
     /// Measurements the law computed (epipoles, costs, estimates), for the recorder and plots.
     pub signals: Vec<(&'static str, f64)>,
@@ -107,6 +118,7 @@ pub struct ControlOutput {
 }
 
 impl ControlOutput {
+    /// A halted output: zero command, the given signals and the reason.
     pub fn halt(reason: impl Into<String>, signals: Vec<(&'static str, f64)>) -> Self {
         Self {
             command: Command::ZERO,

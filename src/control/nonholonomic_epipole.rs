@@ -108,7 +108,9 @@ pub struct NonholonomicEpipoleGains {
     /// Step 3 steers by the epipoles while |relative size error| is above this (the epipoles
     /// degenerate as the baseline vanishes).
     pub axis_steer_until: f64,
+    /// Speed cap (m/s).
     pub max_speed_mps: f64,
+    /// Yaw rate cap (rad/s).
     pub max_yaw_rate_rps: f64,
 }
 
@@ -257,6 +259,9 @@ pub struct NonholonomicEpipole {
 }
 
 impl NonholonomicEpipole {
+    /// The law in its first step (rotation). `camera` is the intrinsics the law believes; `seed`
+    /// seeds its RANSAC fits of F (varied per step). `Error::InvalidConfig` if the gains do not
+    /// validate.
     pub fn new(gains: NonholonomicEpipoleGains, camera: PinholeCamera, seed: u64) -> Result<Self> {
         gains.validate()?;
         Ok(Self::new_unchecked(gains, camera, seed))

@@ -7,12 +7,16 @@
 /// positive toward +x). The camera sits at height y = 0 with its optical axis level.
 #[derive(Debug, Clone, Copy, PartialEq, Default, serde::Serialize)]
 pub struct PlanarPose {
+    /// Position along x, right (m).
     pub x_m: f64,
+    /// Position along z, forward (m).
     pub z_m: f64,
+    /// Heading (rad): 0 = optical axis along +z, positive toward +x.
     pub heading_rad: f64,
 }
 
 impl PlanarPose {
+    /// A pose from its position (m) and heading (rad).
     pub fn new(x_m: f64, z_m: f64, heading_rad: f64) -> Self {
         Self {
             x_m,
@@ -34,6 +38,7 @@ impl PlanarPose {
         (self.heading_rad.sin(), self.heading_rad.cos())
     }
 
+    /// Distance between the two positions in the floor plane (m).
     pub fn distance_to(&self, other: &PlanarPose) -> f64 {
         (self.x_m - other.x_m).hypot(self.z_m - other.z_m)
     }

@@ -5,13 +5,17 @@ use nalgebra::{Isometry3, Point3, Vector3};
 
 use crate::geometry::PinholeCamera;
 
+/// A pinhole camera at a known pose in the world.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PosedCamera {
+    /// Pinhole intrinsics (px).
     pub intrinsics: PinholeCamera,
+    /// Transform from world to camera coordinates (camera x right, y down, z forward; m).
     pub camera_from_world: Isometry3<f64>,
 }
 
 impl PosedCamera {
+    /// A camera from its intrinsics and pose.
     pub fn new(intrinsics: PinholeCamera, camera_from_world: Isometry3<f64>) -> Self {
         Self {
             intrinsics,

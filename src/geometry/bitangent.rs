@@ -66,10 +66,12 @@ impl Bitangents {
         })
     }
 
+    /// Number of bitangents (moving correspondences).
     pub fn len(&self) -> usize {
         self.lines.len()
     }
 
+    /// True when there are no bitangents (never, for a value [`Bitangents::new`] returned).
     pub fn is_empty(&self) -> bool {
         self.lines.is_empty()
     }

@@ -11,9 +11,13 @@ use crate::{Error, Result};
 /// Pinhole intrinsics (no distortion). Focal lengths and principal point in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PinholeCamera {
+    /// Focal length along x (px).
     pub fx: f64,
+    /// Focal length along y (px).
     pub fy: f64,
+    /// Principal point x (px; 0 = centre of the leftmost pixel column).
     pub cx: f64,
+    /// Principal point y (px; 0 = centre of the top pixel row).
     pub cy: f64,
     /// Image width in pixels.
     pub width: u32,

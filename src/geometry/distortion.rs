@@ -29,14 +29,28 @@ pub enum Distortion {
     None,
     /// OpenCV's default model (ROS `plumb_bob`): radial k1, k2, k3 and tangential p1, p2.
     RadialTangential {
+        /// Radial coefficient of r².
         k1: f64,
+        /// Radial coefficient of r⁴.
         k2: f64,
+        /// First tangential coefficient.
         p1: f64,
+        /// Second tangential coefficient.
         p2: f64,
+        /// Radial coefficient of r⁶.
         k3: f64,
     },
     /// OpenCV's `cv::fisheye` (ROS `equidistant`): θ_d = θ(1 + k1θ² + k2θ⁴ + k3θ⁶ + k4θ⁸).
-    Equidistant { k1: f64, k2: f64, k3: f64, k4: f64 },
+    Equidistant {
+        /// Coefficient of θ² (θ: angle from the optical axis, rad).
+        k1: f64,
+        /// Coefficient of θ⁴.
+        k2: f64,
+        /// Coefficient of θ⁶.
+        k3: f64,
+        /// Coefficient of θ⁸.
+        k4: f64,
+    },
 }
 
 impl Distortion {
@@ -196,7 +210,9 @@ impl Distortion {
 /// A calibrated camera: pinhole intrinsics and image size, plus the lens distortion.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CalibratedCamera {
+    /// Intrinsics and image size.
     pub pinhole: PinholeCamera,
+    /// Lens distortion of the raw pixels.
     pub distortion: Distortion,
 }
 

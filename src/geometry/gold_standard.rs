@@ -36,7 +36,10 @@ pub enum MlLoss {
     /// Σ r².
     Squared,
     /// Σ s²·ln(1 + r²/s²), s = `scale_px`.
-    Cauchy { scale_px: f64 },
+    Cauchy {
+        /// Scale s of the loss (px): residuals well above it count about logarithmically.
+        scale_px: f64,
+    },
 }
 
 impl MlLoss {

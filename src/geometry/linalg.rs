@@ -90,6 +90,7 @@ impl Default for Scatter9 {
 }
 
 impl Scatter9 {
+    /// Adds `weight · row rowᵀ`.
     #[inline]
     pub fn add(&mut self, row: &[f64; 9], weight: f64) {
         for (i, (m_row, &ri)) in self.m.iter_mut().zip(row).enumerate() {

@@ -8,7 +8,9 @@ use nalgebra::Matrix3;
 /// Similarity `T` with `T·x` the normalised point, and its inverse.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Normalization {
+    /// `T`: pixels to normalised coordinates.
     pub transform: Matrix3<f64>,
+    /// `T⁻¹`: normalised coordinates back to pixels.
     pub inverse: Matrix3<f64>,
 }
 

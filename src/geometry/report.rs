@@ -15,7 +15,9 @@ use crate::{Error, Result};
 /// The correspondence file format.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CorrespondenceFile {
+    /// Pixels in the current image (px), `current[i] ↔ desired[i]`.
     pub current: Vec<[f64; 2]>,
+    /// The matching pixels in the desired image (px).
     pub desired: Vec<[f64; 2]>,
 }
 

@@ -19,10 +19,12 @@ pub struct SplitMix64 {
 }
 
 impl SplitMix64 {
+    /// A generator whose first draw is `mix64(seed + golden-ratio increment)`.
     pub fn new(seed: u64) -> Self {
         Self { state: seed }
     }
 
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.state = self.state.wrapping_add(0x9e37_79b9_7f4a_7c15);
         mix64(self.state)
@@ -51,6 +53,7 @@ pub struct CounterRng {
 }
 
 impl CounterRng {
+    /// Draws of `stream` under `seed`, from counter 0.
     pub fn new(seed: u64, stream: u64) -> Self {
         Self {
             seed,
@@ -59,6 +62,7 @@ impl CounterRng {
         }
     }
 
+    /// The draw at the current counter; advances it.
     #[inline]
     pub fn next_u64(&mut self) -> u64 {
         let v = hash3(self.seed, self.stream, self.counter);

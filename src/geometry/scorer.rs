@@ -75,7 +75,9 @@ use crate::{Error, Result};
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum ModelKind {
+    /// `x_desiredᵀ F x_current = 0`, scored by the Sampson distance.
     Fundamental,
+    /// `x_desired ∝ H x_current`, scored by the transfer error in the desired image.
     Homography,
 }
 
@@ -96,6 +98,7 @@ impl ModelKind {
         }
     }
 
+    /// Lower-case name (`fundamental`, `homography`), as serialised.
     pub fn as_str(self) -> &'static str {
         match self {
             ModelKind::Fundamental => "fundamental",
@@ -107,7 +110,10 @@ impl ModelKind {
 /// Score of one hypothesis: quantised MSAC cost (lower is better) and inlier count.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
 pub struct HypothesisScore {
+    /// Quantised MSAC cost summed over the checked correspondences: 0..=256 each (see the module
+    /// docs); lower is better, [`REJECTED`] when the early test rejected it.
     pub cost: u64,
+    /// Inliers among the checked correspondences.
     pub inliers: u32,
     /// Correspondences the figures cover: all of them, or as far as an early stop went.
     pub checked: u32,
@@ -123,6 +129,8 @@ pub const REJECTION_BLOCK: usize = 32;
 /// `(k + 1) · REJECTION_BLOCK` prepared correspondences that keep a hypothesis. Empty: no test.
 #[derive(Debug, Clone, PartialEq, Eq, Default)]
 pub struct EarlyRejection {
+    /// Entry k: the fewest inliers among the first `(k + 1) · REJECTION_BLOCK` correspondences that
+    /// keep a hypothesis.
     pub min_inliers: Vec<u32>,
 }
 
@@ -153,6 +161,7 @@ impl EarlyRejection {
         Self { min_inliers }
     }
 
+    /// True when the test rejects nothing (every entry zero, or none).
     pub fn is_none(&self) -> bool {
         self.min_inliers.iter().all(|&m| m == 0)
     }
@@ -201,6 +210,7 @@ pub trait HypothesisScorer {
         models: &[[f32; 9]],
         threshold_px: f64,
     ) -> Result<Vec<HypothesisScore>>;
+    /// Short name of the scorer (e.g. for `TwoView::scorer` and reports).
     fn name(&self) -> &'static str;
 
     /// Whether the driver should hand over many samples' hypotheses per call
@@ -295,10 +305,12 @@ impl PreparedCorrespondences {
         })
     }
 
+    /// Number of correspondences.
     pub fn len(&self) -> usize {
         self.points.len()
     }
 
+    /// True when there are no correspondences.
     pub fn is_empty(&self) -> bool {
         self.points.is_empty()
     }
@@ -486,6 +498,7 @@ pub struct CpuScorer {
 }
 
 impl CpuScorer {
+    /// A scorer with no correspondences set yet.
     pub fn new() -> Self {
         Self::default()
     }

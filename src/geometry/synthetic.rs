@@ -12,6 +12,7 @@ use super::rng::CounterRng;
 /// Relative pose of the desired camera with respect to the current one.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Motion {
+    /// Rotation R of `X_desired = R X_current + t`.
     pub rotation: Rotation3<f64>,
     /// Translation t of `X_desired = R X_current + t`, metres.
     pub translation: Vector3<f64>,
@@ -61,13 +62,24 @@ impl Motion {
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Structure {
     /// Depths uniform in [near, far] metres along rays through uniform pixels.
-    Volume { near_m: f64, far_m: f64 },
+    Volume {
+        /// Nearest depth (m).
+        near_m: f64,
+        /// Farthest depth (m).
+        far_m: f64,
+    },
     /// `on_plane` of the inliers on the plane n·X = d (current frame), the rest in the volume.
     DominantPlane {
+        /// Normal n of the plane n·X = d (current camera frame; unit for d to be in metres).
         normal: Vector3<f64>,
+        /// d of the plane n·X = d (m); pixels whose ray meets the plane behind the camera are
+        /// redrawn.
         distance_m: f64,
+        /// How many of the inliers lie on the plane (the first ones generated).
         on_plane: usize,
+        /// Nearest depth of the off-plane points (m).
         near_m: f64,
+        /// Farthest depth of the off-plane points (m).
         far_m: f64,
     },
 }
@@ -75,29 +87,40 @@ pub enum Structure {
 /// What to generate.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SceneSpec {
+    /// Intrinsics of both views.
     pub camera: PinholeCamera,
+    /// Motion from the current to the desired camera.
     pub motion: Motion,
+    /// Where the inlier scene points lie.
     pub structure: Structure,
+    /// Correspondences in all, inliers and outliers.
     pub num_points: usize,
     /// Fraction of correspondences replaced by random pairs (in [0, 1)).
     pub outlier_ratio: f64,
     /// Gaussian noise σ per coordinate, both images, pixels.
     pub noise_px: f64,
+    /// Seed of every random draw: same spec, same pair.
     pub seed: u64,
 }
 
 /// A generated correspondence set with its ground truth.
 #[derive(Debug, Clone)]
 pub struct SyntheticPair {
+    /// The spec it was generated from.
     pub spec: SceneSpec,
+    /// Pixels in the current image (px), `current[i] ↔ desired[i]`, in a shuffled order.
     pub current: Vec<[f64; 2]>,
+    /// The corresponding pixels in the desired image (px).
     pub desired: Vec<[f64; 2]>,
     /// Ground-truth label: generated from a scene point (true) or a random pair (false).
     pub is_inlier: Vec<bool>,
     /// Whether the scene point lies on the dominant plane (false for outliers).
     pub on_plane: Vec<bool>,
+    /// The true F (`x_desiredᵀ F x_current = 0`), unit Frobenius norm, from the noise-free motion.
     pub f_true: Matrix3<f64>,
+    /// True epipole in the current image (unit homogeneous): `F · e = 0`.
     pub epipole_current: Vector3<f64>,
+    /// True epipole in the desired image (unit homogeneous): `Fᵀ · e = 0`.
     pub epipole_desired: Vector3<f64>,
 }
 

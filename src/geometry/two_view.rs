@@ -26,6 +26,8 @@ pub struct RansacConfig {
     /// multiple of `block_size` is used (1 to 4096). A pure speed setting: the result does not
     /// depend on it.
     pub batch_size: usize,
+    /// Seed of the minimal samples (counter-based: sample i is the same whatever the batch size or
+    /// thread count); same input and seed, same fit.
     pub seed: u64,
     /// Tukey-kernel widths (multiples of `threshold_px`), one IRLS round each, of every local
     /// optimisation; empty disables it.
@@ -171,6 +173,7 @@ pub enum Degeneracy {
 }
 
 impl Degeneracy {
+    /// snake_case name, as serialised (`none`, `planar_scene`, `pure_rotation`, `too_few_matches`).
     pub fn as_str(self) -> &'static str {
         match self {
             Degeneracy::None => "none",
@@ -184,11 +187,17 @@ impl Degeneracy {
 /// Wall-clock time per phase, milliseconds (not part of the deterministic output).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct Timings {
+    /// Normalising and preparing the correspondences for the scorer.
     pub prepare_ms: f64,
+    /// Drawing minimal samples and solving them for hypotheses.
     pub sampling_ms: f64,
+    /// Scoring hypotheses.
     pub scoring_ms: f64,
+    /// Local optimisation and the final refit.
     pub refinement_ms: f64,
+    /// DEGENSAC and the planar/rotation verdict.
     pub degeneracy_ms: f64,
+    /// The whole fit.
     pub total_ms: f64,
 }
 
@@ -213,6 +222,7 @@ pub struct EpipoleUncertainty {
 /// The result of a two-view fit.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TwoView {
+    /// Which model `matrix` is.
     pub model: ModelKind,
     /// F (`x_dᵀ F x_c = 0`) or H (`x_d ∝ H x_c`), unit Frobenius norm. For F in a degenerate
     /// verdict it is the best F found, which the data do not determine; the zero matrix if no
@@ -226,12 +236,16 @@ pub struct TwoView {
     pub homography: Option<Matrix3<f64>>,
     /// Inlier flag per input correspondence (f64 residual ≤ threshold under `matrix`).
     pub inliers: Vec<bool>,
+    /// Number of `true` entries in `inliers`.
     pub num_inliers: usize,
     /// Quantised MSAC cost of `matrix` from the scorer.
     pub cost: u64,
     /// Minimal samples drawn.
     pub iterations: usize,
+    /// The verdict: `None` when the model is determined (for F: the epipoles are given);
+    /// for H only `None` or `TooFewMatches`.
     pub degeneracy: Degeneracy,
+    /// Wall-clock time per phase (not deterministic; not for recorded steps).
     pub timings: Timings,
     /// `HypothesisScorer::name` of the scorer used.
     pub scorer: &'static str,

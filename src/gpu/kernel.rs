@@ -6,6 +6,7 @@ use crate::{Error, Result};
 /// A compiled compute pipeline whose bind group 0 takes buffers at bindings 0, 1, 2, ...
 #[derive(Debug)]
 pub struct Kernel {
+    /// The compiled pipeline, for `ComputePass::set_pipeline`.
     pub pipeline: wgpu::ComputePipeline,
     layout: wgpu::BindGroupLayout,
     label: &'static str,

@@ -32,33 +32,50 @@ pub struct AdapterRequest {
 /// The adapter chosen, in words a user can read.
 #[derive(Clone, Debug, Serialize)]
 pub struct AdapterSummary {
+    /// The adapter's name as the driver reports it.
     pub name: String,
+    /// Graphics API (`Vulkan`, `Metal`, `Dx12`, ...).
     pub backend: String,
+    /// wgpu's device type (`DiscreteGpu`, `IntegratedGpu`, `Cpu`, ...).
     pub device_type: String,
+    /// Driver name.
     pub driver: String,
+    /// Driver version and details, as the driver reports them.
     pub driver_info: String,
     /// True for a CPU (software) adapter such as lavapipe.
     pub software: bool,
+    /// The limits the compute stages care about.
     pub limits: LimitsSummary,
 }
 
 /// The device limits the compute stages care about.
 #[derive(Clone, Debug, Serialize)]
 pub struct LimitsSummary {
+    /// Largest storage buffer binding (bytes).
     pub max_storage_buffer_binding_size: u64,
+    /// Largest buffer (bytes).
     pub max_buffer_size: u64,
+    /// Storage buffers one shader stage may bind.
     pub max_storage_buffers_per_shader_stage: u32,
+    /// Largest workgroup size along x (invocations).
     pub max_compute_workgroup_size_x: u32,
+    /// Largest invocations per workgroup.
     pub max_compute_invocations_per_workgroup: u32,
+    /// Largest workgroup count per dispatch dimension.
     pub max_compute_workgroups_per_dimension: u32,
+    /// Workgroup (shared) memory per workgroup (bytes).
     pub max_compute_workgroup_storage_size: u32,
 }
 
 /// A device and queue on the chosen adapter. Create once, share by reference.
 pub struct GpuContext {
+    /// The logical device: creates buffers, pipelines and command encoders.
     pub device: wgpu::Device,
+    /// The queue that runs submissions and writes buffers.
     pub queue: wgpu::Queue,
+    /// What the adapter reports about itself.
     pub info: wgpu::AdapterInfo,
+    /// The limits the device was opened with (the adapter's own).
     pub limits: wgpu::Limits,
 }
 
@@ -154,6 +171,7 @@ impl GpuContext {
         format!("{} ({:?})", self.info.name, self.info.backend)
     }
 
+    /// The adapter and its limits, for reports and `episervo info`.
     pub fn summary(&self) -> AdapterSummary {
         let l = &self.limits;
         AdapterSummary {

@@ -12,6 +12,7 @@ pub const MAX_IMAGE_SIDE: u32 = 8192;
 /// being the centre of the top-left pixel.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RenderCamera {
+    /// Intrinsics and image size (px).
     pub intrinsics: PinholeCamera,
     /// R: camera_from_world.
     pub rotation_camera_from_world: [[f64; 3]; 3],

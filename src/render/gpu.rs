@@ -51,6 +51,7 @@ pub struct GpuRenderer {
 }
 
 impl GpuRenderer {
+    /// Compiles the render kernel on `ctx` and allocates its first buffers.
     pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
         let kernel = Kernel::new(&ctx, "render", SHADER, "main")?;
         let quad_capacity = 64;
@@ -74,6 +75,7 @@ impl GpuRenderer {
         })
     }
 
+    /// The GPU context the renderer draws on.
     pub fn context(&self) -> &Arc<GpuContext> {
         &self.ctx
     }

@@ -64,6 +64,8 @@ impl Default for RenderOptions {
 }
 
 impl RenderOptions {
+    /// Checks `supersample` (1..=4) and `noise_sigma` (0..=[`MAX_NOISE_SIGMA`]);
+    /// `Error::InvalidInput` otherwise.
     pub fn validate(&self) -> Result<()> {
         if !(1..=4).contains(&self.supersample) {
             return Err(Error::InvalidInput(format!(

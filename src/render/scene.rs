@@ -18,6 +18,7 @@ pub const MAX_COORDINATE_M: f64 = 1e6;
 
 /// Darkest and brightest grey the texture produces (leave room for noise on either side).
 pub const TEXTURE_GREY_MIN: u8 = 15;
+/// See [`TEXTURE_GREY_MIN`].
 pub const TEXTURE_GREY_MAX: u8 = 240;
 
 /// The 32-bit finaliser "lowbias32" (C. Wellons): every input bit flips about half the
@@ -70,12 +71,17 @@ pub(crate) fn derive_seed(seed: u32, index: u32) -> u32 {
 /// [`texture_grey`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Texture {
+    /// Seed of the cell greys: the same seed gives the same texture.
     pub seed: u32,
+    /// Fine cells along `edge_u` (1..=[`MAX_CELLS`]).
     pub cells_u: u32,
+    /// Fine cells along `edge_v` (1..=[`MAX_CELLS`]).
     pub cells_v: u32,
 }
 
 impl Texture {
+    /// A texture from its seed and cell counts; `Error::InvalidInput` unless both counts are in
+    /// 1..=[`MAX_CELLS`].
     pub fn new(seed: u32, cells_u: u32, cells_v: u32) -> Result<Self> {
         let t = Self {
             seed,
@@ -111,6 +117,7 @@ impl Texture {
         texture_grey(self.seed, ku, kv)
     }
 
+    /// Checks both cell counts are in 1..=[`MAX_CELLS`]; `Error::InvalidInput` otherwise.
     pub fn validate(&self) -> Result<()> {
         for (name, n) in [("cells_u", self.cells_u), ("cells_v", self.cells_v)] {
             if !(1..=MAX_CELLS).contains(&n) {
@@ -127,9 +134,13 @@ impl Texture {
 /// from both sides. Texture cell (ku, kv) covers a ∈ [ku, ku+1)/cells_u, likewise b.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct TexturedQuad {
+    /// Corner at a = b = 0 (world, m).
     pub origin: [f64; 3],
+    /// First edge vector (world, m); texture cells `ku` run along it.
     pub edge_u: [f64; 3],
+    /// Second edge vector (world, m); texture cells `kv` run along it.
     pub edge_v: [f64; 3],
+    /// The quad's texture.
     pub texture: Texture,
 }
 
@@ -215,7 +226,9 @@ impl TexturedQuad {
 /// Quads and the grey of whatever no quad covers.
 #[derive(Clone, Debug, PartialEq)]
 pub struct RenderScene {
+    /// The quads; each sample sees the nearest one it hits (ties: the lowest index).
     pub quads: Vec<TexturedQuad>,
+    /// Grey (0..=255) of pixels that no quad covers.
     pub background: u8,
 }
 

@@ -24,6 +24,7 @@ pub struct RotatedPattern {
 }
 
 impl RotatedPattern {
+    /// Unpacks the pattern's [`SamplingPattern::rotated_table`].
     pub fn new(pattern: &SamplingPattern) -> Self {
         let tests: Vec<[i32; 4]> = pattern.rotated_table().into_iter().map(unpack).collect();
         let reach = tests.iter().flatten().map(|v| v.abs()).max().unwrap_or(0);
@@ -152,12 +153,15 @@ pub struct DescriptorStage {
 #[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct DescriptorBuffers {
+    /// The descriptors, 8 u32 (256 bits) per keypoint slot.
     pub descriptors: wgpu::Buffer,
+    /// Keypoint slots the buffer holds (at least 1).
     pub capacity: u32,
 }
 
 #[cfg(feature = "gpu")]
 impl DescriptorBuffers {
+    /// Buffers for `capacity` keypoints (at least 1).
     pub fn new(ctx: &GpuContext, capacity: u32) -> Self {
         let capacity = capacity.max(1);
         let bytes = capacity as u64 * std::mem::size_of::<Descriptor>() as u64;
@@ -179,6 +183,7 @@ impl DescriptorStage {
         Self::with_pattern(ctx, &SamplingPattern::default())
     }
 
+    /// Compiles the kernel and uploads the given pattern.
     pub fn with_pattern(ctx: &GpuContext, pattern: &SamplingPattern) -> Result<Self> {
         let kernel = Kernel::new(ctx, "descriptor", SHADER, "main")?;
         let pattern = gpu::upload(ctx, "descriptor pattern", &pattern.rotated_table());

@@ -73,8 +73,11 @@ pub enum Backend {
 /// One matched pair of pixels (level-0 coordinates) and the descriptors' Hamming distance.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize)]
 pub struct Match {
+    /// Pixel in the current image (level-0 px).
     pub current: [f64; 2],
+    /// Pixel in the desired image (level-0 px).
     pub desired: [f64; 2],
+    /// Hamming distance of the two 256-bit descriptors (0..=256).
     pub distance: u32,
     /// Index of the keypoint in the current image's keypoint list.
     #[serde(skip)]
@@ -87,7 +90,10 @@ pub struct Match {
 /// Wall-clock time of one stage, both images together.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct StageTiming {
+    /// Stage name (`pyramid`, `detect`, `orientation`, `descriptor`, `matching`, `readback`,
+    /// `refine`, or `total`).
     pub stage: &'static str,
+    /// Wall-clock time (ms).
     pub ms: f64,
 }
 
@@ -98,9 +104,14 @@ pub struct PairMatches {
     pub backend: &'static str,
     /// The adapter that ran the kernels; `None` on the CPU backend.
     pub adapter: Option<String>,
+    /// Keypoints detected in the current image.
     pub keypoints_current: usize,
+    /// Keypoints detected in the desired image.
     pub keypoints_desired: usize,
+    /// The matches that passed the ratio and mutual tests.
     pub matches: Vec<Match>,
+    /// Wall-clock time per stage, or one `total` when stages are not profiled separately (see
+    /// [`Frontend::profile_stages`]); not deterministic.
     pub timings_ms: Vec<StageTiming>,
     /// The keypoints themselves, when asked for with [`Frontend::keep_keypoints`].
     #[serde(skip)]
@@ -229,6 +240,7 @@ impl Frontend {
         self
     }
 
+    /// The configuration the front end was built with.
     pub fn config(&self) -> &FrontendConfig {
         &self.config
     }

@@ -600,13 +600,17 @@ pub struct MatchBuffers {
     forward: wgpu::Buffer,
     backward: wgpu::Buffer,
     params: wgpu::Buffer,
+    /// Per current-image slot: `[desired index or u32::MAX, best distance]` (8 bytes).
     pub result: wgpu::Buffer,
+    /// Current-image keypoint slots (at least 1).
     pub capacity_current: u32,
+    /// Desired-image keypoint slots (at least 1).
     pub capacity_desired: u32,
 }
 
 #[cfg(feature = "gpu")]
 impl MatchBuffers {
+    /// Buffers for the given keypoint capacities (each at least 1).
     pub fn new(ctx: &GpuContext, capacity_current: u32, capacity_desired: u32) -> Self {
         let (cc, cd) = (capacity_current.max(1), capacity_desired.max(1));
         Self {
@@ -626,6 +630,7 @@ pub(crate) const SHADER: &str = include_str!("../../shaders/match.wgsl");
 
 #[cfg(feature = "gpu")]
 impl MatchStage {
+    /// Compiles the two matching pipelines.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         Ok(Self {
             best_two: Kernel::new(ctx, "match best two", SHADER, "best_two")?,

@@ -236,6 +236,7 @@ pub(crate) const SHADER: &str = wgsl_with_common!("orientation.wgsl");
 
 #[cfg(feature = "gpu")]
 impl OrientationStage {
+    /// Compiles the kernel and uploads the direction table.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         let kernel = Kernel::new(ctx, "orientation", SHADER, "main")?;
         let directions = gpu::upload(ctx, "orientation directions", &direction_table());

@@ -27,13 +27,16 @@ pub use crate::geometry::rng::SplitMix64;
 /// One binary test: is the smoothed intensity at `a` below the one at `b`? Offsets in pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub struct PointPair {
+    /// First sample point, offset from the keypoint (px, x right, y down).
     pub a: [i32; 2],
+    /// Second sample point, offset from the keypoint (px).
     pub b: [i32; 2],
 }
 
 /// The unrotated tests of a descriptor, in bit order (test `i` is bit `i % 32` of word `i / 32`).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct SamplingPattern {
+    /// The 256 tests, in bit order.
     pub pairs: Vec<PointPair>,
 }
 
@@ -128,7 +131,9 @@ fn gaussian_point(rng: &mut SplitMix64) -> [i32; 2] {
 /// Smoothed pyramids with oriented keypoints on which to learn a pattern.
 #[derive(Clone, Copy, Debug)]
 pub struct TrainingImage<'a> {
+    /// The smoothed pyramid (one byte per pixel, packed as `layout` says).
     pub smooth: &'a [u8],
+    /// The layout of `smooth`.
     pub layout: &'a super::PyramidLayout,
     /// Keypoints with `angle_bin` set (by [`super::orientation::cpu_orientation`]).
     pub keypoints: &'a [super::Keypoint],
@@ -140,6 +145,7 @@ pub struct TrainingImage<'a> {
 pub struct LearningConfig {
     /// Seeded candidate tests to choose from.
     pub candidates: usize,
+    /// Seed of the candidate tests.
     pub seed: u64,
     /// Starting bound on |correlation| with every test already chosen.
     pub max_correlation: f64,

@@ -109,7 +109,9 @@ pub fn pixel_tiles(layout: &PyramidLayout) -> Vec<[u32; 2]> {
 /// A pyramid on the host: one byte per pixel, levels packed at `LevelInfo::offset`.
 #[derive(Clone, Debug, PartialEq, Eq, Default)]
 pub struct CpuPyramid {
+    /// Resampled (unsmoothed) levels: what FAST and orientation read.
     pub raw: Vec<u8>,
+    /// The 7×7 binomial-smoothed levels: what the descriptor samples.
     pub smooth: Vec<u8>,
 }
 
@@ -262,6 +264,7 @@ pub(crate) struct ResampleStep {
 #[cfg(feature = "gpu")]
 #[derive(Debug)]
 pub struct PyramidBuffers {
+    /// The layout the buffers were sized for.
     pub layout: PyramidLayout,
     /// One u32 (0..255) per pixel, levels at `LevelInfo::offset`.
     pub raw: wgpu::Buffer,
@@ -271,6 +274,7 @@ pub struct PyramidBuffers {
     pub levels: wgpu::Buffer,
     /// [`pixel_tiles`] of the layout, for the per-pixel kernels.
     pub tiles: wgpu::Buffer,
+    /// Number of [`pixel_tiles`] entries in `tiles` (one workgroup each).
     pub tile_count: u32,
     /// Horizontal 7-tap sums of the smoothing (exact, before the vertical pass).
     smooth_rows: wgpu::Buffer,
@@ -378,6 +382,7 @@ pub(crate) fn bind_at(
 
 #[cfg(feature = "gpu")]
 impl PyramidStage {
+    /// Compiles the pyramid kernels.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         Ok(Self {
             unpack: Kernel::new(ctx, "pyramid unpack", SHADER, "unpack")?,

@@ -56,6 +56,7 @@ pub struct GpuScorer {
 }
 
 impl GpuScorer {
+    /// Compiles the scoring kernel on `ctx` and allocates its buffers.
     pub fn new(ctx: Arc<GpuContext>) -> Result<Self> {
         let kernel = Kernel::new(&ctx, "score_hypotheses", SHADER, "main")?;
         let points = gpu::storage_buffer(&ctx, "scorer points", 16 * 1024);
@@ -79,6 +80,7 @@ impl GpuScorer {
         })
     }
 
+    /// The adapter's "name (backend)" label.
     pub fn adapter_label(&self) -> String {
         self.ctx.adapter_label()
     }

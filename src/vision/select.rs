@@ -240,6 +240,7 @@ pub struct KeypointBuffers {
     pub count: wgpu::Buffer,
     /// Same-point group label per keypoint ([`same_point_groups`]), `capacity` u32.
     pub groups: wgpu::Buffer,
+    /// Keypoint slots in `keypoints` and `groups`.
     pub capacity: u32,
     /// Thresholded FAST scores, one u32 per pyramid pixel.
     pub scores: wgpu::Buffer,
@@ -260,6 +261,7 @@ pub struct KeypointBuffers {
 
 #[cfg(feature = "gpu")]
 impl KeypointBuffers {
+    /// Buffers for one pyramid layout and the configuration's feature budget.
     pub fn new(ctx: &GpuContext, layout: &PyramidLayout, config: &FrontendConfig) -> Result<Self> {
         let cs = cell_size(config);
         let budgets = level_budgets(layout, config.max_features);
@@ -373,6 +375,7 @@ fn slot_groups(n: u32) -> [u32; 3] {
 
 #[cfg(feature = "gpu")]
 impl DetectStage {
+    /// Compiles the FAST, suppression and selection kernels.
     pub fn new(ctx: &GpuContext) -> Result<Self> {
         Ok(Self {
             fast_score: Kernel::new(ctx, "fast score", FAST_SHADER, "fast_score")?,
@@ -522,9 +525,13 @@ impl DetectStage {
 #[cfg(feature = "gpu")]
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct GpuDetection {
+    /// Layout of the pyramid.
     pub layout: PyramidLayout,
+    /// The pyramid read back.
     pub pyramid: CpuPyramid,
+    /// The FAST score and suppression maps read back.
     pub maps: CornerMaps,
+    /// The detected keypoints, in the documented order.
     pub keypoints: Vec<Keypoint>,
     /// Same-point group label per keypoint.
     pub groups: Vec<u32>,

@@ -49,12 +49,15 @@ impl Default for FrontendConfig {
 /// how many level-0 pixels one of its pixels spans.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct LevelInfo {
+    /// Level width (px).
     pub width: u32,
+    /// Level height (px).
     pub height: u32,
     /// Offset of the level's first pixel in the packed buffer (pixels, row-major, no padding).
     pub offset: u32,
     /// Level-0 pixels per level pixel along x and y (≈ scale_factor^level).
     pub scale_x: f64,
+    /// Level-0 pixels per level pixel along y.
     pub scale_y: f64,
 }
 
@@ -62,6 +65,7 @@ pub struct LevelInfo {
 /// both backends. Levels too small to hold a descriptor patch are left out.
 #[derive(Clone, Debug, PartialEq, Default)]
 pub struct PyramidLayout {
+    /// Levels from 0 (full size) down.
     pub levels: Vec<LevelInfo>,
     /// Total pixels over all levels.
     pub total_pixels: u32,
@@ -73,8 +77,11 @@ pub struct PyramidLayout {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, Pod, Zeroable)]
 pub struct Keypoint {
+    /// Column of the level pixel (level px).
     pub x: u32,
+    /// Row of the level pixel (level px).
     pub y: u32,
+    /// Pyramid level (0 = full size).
     pub level: u32,
     /// FAST score (larger is stronger).
     pub score: u32,
@@ -84,6 +91,7 @@ pub struct Keypoint {
     pub sub_y: i32,
     /// Orientation as an index into the descriptor's rotation bins (set by the orientation stage).
     pub angle_bin: u32,
+    /// Padding to 32 bytes; 0.
     pub _pad: u32,
 }
 
@@ -112,8 +120,11 @@ pub type Descriptor = [u32; DESCRIPTOR_WORDS];
 /// desired image, with the Hamming distance of their descriptors.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
 pub struct MatchIndex {
+    /// Index into the current image's keypoints.
     pub current: u32,
+    /// Index into the desired image's keypoints.
     pub desired: u32,
+    /// Hamming distance of their descriptors (0..=256).
     pub distance: u32,
 }
 
@@ -121,9 +132,13 @@ pub struct MatchIndex {
 #[repr(C)]
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
 pub struct GpuLevel {
+    /// Level width (px).
     pub width: u32,
+    /// Level height (px).
     pub height: u32,
+    /// Offset of the level's first pixel in the packed buffer (pixels).
     pub offset: u32,
+    /// Padding to 16 bytes; 0.
     pub _pad: u32,
 }
 
