@@ -76,6 +76,7 @@ pub const TEXTURE_BAND: (u8, u8) = (40, 215);
 /// Marker greys: the end effector's (bright) and the table's (dark), the two ends of what
 /// `texture_grey` makes.
 pub const END_EFFECTOR_GREY: u8 = 240;
+/// See [`END_EFFECTOR_GREY`].
 pub const TABLE_MARKER_GREY: u8 = 15;
 /// The end effector's plate (a flat surround inside the texture band).
 pub const END_EFFECTOR_PLATE_GREY: u8 = 70;
@@ -117,6 +118,7 @@ const MIN_CORE_PX: usize = 3;
 pub struct BinocularPixelFigures {
     /// "cpu" or "gpu": where the front end ran (the frames are rendered on the CPU).
     pub backend: String,
+    /// Width and height of both cameras' frames (px).
     pub image_size: [u32; 2],
     /// Control steps per wall-clock second over the whole loop (the workcell's set-up, the
     /// fixed views and the pair's F included).
@@ -134,13 +136,16 @@ pub struct BinocularPixelFigures {
     /// detection, `estimate` the image-space target (the table centre's image), `control` the
     /// law's command.
     pub stage_ms: StageMeans,
+    /// σ of the Gaussian noise added to every rendered frame (grey levels).
     pub image_noise_grey: f64,
+    /// σ of the relative actuation error of the commanded velocity (0 = none).
     pub actuation_noise: f64,
     /// Front-end matches between the two cameras' first frames (the pair's F's input).
     pub pair_matches: usize,
     /// RMS and largest epipolar distance (px) of the true projections of workspace points
     /// under the estimated F (scoring only).
     pub fundamental_check_px: f64,
+    /// The largest of those distances (px).
     pub fundamental_check_max_px: f64,
     /// The epipolar guard's tolerance the law used ([`pixel_gains`]).
     pub epipolar_tolerance_px: f64,
@@ -288,13 +293,18 @@ fn add_flat_square(scene: &mut RenderScene, c: [f64; 3], side: f64, seed: u32) -
 /// The flat seeds of the marker and surround greys.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct MarkerSeeds {
+    /// Seed of the end-effector marker ([`END_EFFECTOR_GREY`]).
     pub end_effector: u32,
+    /// Seed of the end effector's plate ([`END_EFFECTOR_PLATE_GREY`]).
     pub end_effector_plate: u32,
+    /// Seed of the table's markers ([`TABLE_MARKER_GREY`]).
     pub table_marker: u32,
+    /// Seeds of the eight pads ([`PAD_GREYS`]).
     pub pads: [u32; 8],
 }
 
 impl MarkerSeeds {
+    /// Finds a flat seed for every grey ([`flat_seed`]); an error if one has none.
     pub fn find() -> Result<Self> {
         Ok(Self {
             end_effector: flat_seed(END_EFFECTOR_GREY)?,
@@ -346,7 +356,9 @@ impl Default for WorkcellDesign {
 /// what the end effector adds.
 #[derive(Clone, Debug)]
 pub struct Workcell {
+    /// Marker sizes and sampling.
     pub design: WorkcellDesign,
+    /// The flat seeds the markers and their surrounds use.
     pub seeds: MarkerSeeds,
     /// Everything but the end effector.
     pub fixed: RenderScene,
@@ -614,7 +626,9 @@ const NOISE_BASE_GREY: u8 = 128;
 /// The two fixed cameras as the renderer sees them, and their views of the fixed scene.
 #[derive(Clone, Debug)]
 pub struct WorkcellViews {
+    /// The two fixed cameras (camera 1, camera 2).
     pub cameras: [RenderCamera; 2],
+    /// Each camera's rendered view of the fixed scene (no end effector).
     pub fixed: [GrayImage; 2],
 }
 
@@ -632,11 +646,14 @@ pub struct Marker {
 /// What a detector looks for: a marker grey and the grey of its flat surround.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct MarkerKind {
+    /// Grey of the marker itself.
     pub marker_grey: u8,
+    /// Grey of the flat ring around it (plate or pad).
     pub surround_grey: u8,
 }
 
 impl MarkerKind {
+    /// The end effector's marker on its plate.
     pub const END_EFFECTOR: Self = Self {
         marker_grey: END_EFFECTOR_GREY,
         surround_grey: END_EFFECTOR_PLATE_GREY,
@@ -897,6 +914,7 @@ pub fn target_from_table(slots: &[Option<[f64; 2]>; 8]) -> Option<[f64; 2]> {
 pub struct PairFundamental {
     /// F, `x₂ᵀ F x₁ = 0` (camera 1 = current, camera 2 = desired).
     pub matrix: nalgebra::Matrix3<f64>,
+    /// Inliers of the chosen estimate.
     pub inliers: usize,
     /// Front-end matches it was estimated from.
     pub matches: usize,

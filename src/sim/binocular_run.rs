@@ -18,8 +18,11 @@ use crate::{Error, Result};
 /// A time window during which something happens to one camera's view of the end effector.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct CameraEvent {
+    /// The camera affected: 0 or 1.
     pub camera: usize,
+    /// Start of the window (s since the run's start, inclusive).
     pub from_s: f64,
+    /// End of the window (s, exclusive).
     pub to_s: f64,
 }
 
@@ -32,12 +35,17 @@ impl CameraEvent {
 /// One binocular run.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct BinocularScenario {
+    /// Seed of the start draw and of the detection noise.
     pub seed: u64,
+    /// How far the law's camera model is from the true rig.
     pub model_error: ModelError,
     /// σ of the detections (pixels, each coordinate).
     pub noise_px: f64,
+    /// Control period (s).
     pub dt_s: f64,
+    /// Length of the run (s).
     pub duration_s: f64,
+    /// The law's gains.
     pub gains: BinocularGains,
     /// Start position; None draws one in the workspace from the seed.
     pub start: Option<[f64; 3]>,
@@ -81,26 +89,38 @@ pub const WORKSPACE: Workspace = Workspace {
 /// One recorded step.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct BinocularStep {
+    /// Time since the start (s).
     pub t_s: f64,
+    /// End-effector position at the step's start (world frame, m).
     pub position_m: [f64; 3],
+    /// Commanded velocity `u` (world frame, m/s).
     pub velocity_m_s: [f64; 3],
+    /// ‖u‖ (m/s).
     pub speed_m_s: f64,
     /// True 3-D distance to the target (scoring only).
     pub position_error_m: f64,
     /// ‖ȳ‖ as the law measured it.
     pub image_error_px: f64,
+    /// Epipolar distance of the two detections (px); NaN when one is missing.
     pub epipolar_distance_px: f64,
+    /// The law's saturation η ∈ (0, 1]: 1 when the speed is not capped.
     pub saturation: f64,
+    /// What the law did at this step.
     pub status: BinocularStatus,
 }
 
 /// What a run achieved.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct BinocularSummary {
+    /// Scenario name (`binocular-eye-to-hand`).
     pub scenario: &'static str,
+    /// Seed of the run.
     pub seed: u64,
+    /// Start position (world frame, m).
     pub start_m: [f64; 3],
+    /// Target: the table centre (world frame, m).
     pub target_m: [f64; 3],
+    /// True distance to the target at the end (m; scoring only).
     pub final_position_error_m: f64,
     /// The final error this run is judged by: 0.1 mm from points, twice that from pixels.
     pub tolerance_m: f64,
@@ -110,15 +130,21 @@ pub struct BinocularSummary {
     pub convergence_rate_per_s: f64,
     /// R² of that fit (1 = a perfect exponential).
     pub convergence_fit_r2: f64,
+    /// Largest commanded speed over the run (m/s).
     pub max_speed_m_s: f64,
+    /// The law's speed cap `v_max` (m/s).
     pub speed_limit_m_s: f64,
+    /// Control steps run.
     pub steps: usize,
+    /// Steps stopped because the end effector was not detected in a camera.
     pub stopped_steps: usize,
+    /// Steps refused because the detections broke the epipolar constraint.
     pub refused_steps: usize,
     /// Inliers of the fundamental matrix estimated from scene points (points mode; pixel
     /// mode reports the inliers of the pair's F as `mean_inliers`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub fundamental_points: Option<usize>,
+    /// The law's model error (as in the scenario).
     pub model_error: ModelError,
     /// σ of the simulated detections (points mode; 0 in pixel mode, which has none).
     pub noise_px: f64,
@@ -131,9 +157,12 @@ pub struct BinocularSummary {
     pub pixels: Option<super::binocular_pixels::BinocularPixelFigures>,
 }
 
+/// A finished binocular run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BinocularRun {
+    /// Every step, in order.
     pub steps: Vec<BinocularStep>,
+    /// What the run achieved.
     pub summary: BinocularSummary,
     /// Pixel mode with `keep_every`: the kept steps' frames and detections, for pictures.
     pub pictures: Option<super::manip_pictures::BinocularPictures>,

@@ -6,10 +6,12 @@ use nalgebra::{Point3, Vector3};
 /// The robot's state: where its end effector is.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct CartesianRobot {
+    /// End-effector position (world frame, m).
     pub position: Point3<f64>,
 }
 
 impl CartesianRobot {
+    /// A robot with its end effector at `position`.
     pub fn new(position: Point3<f64>) -> Self {
         Self { position }
     }
@@ -23,11 +25,14 @@ impl CartesianRobot {
 /// An axis-aligned box of reachable positions.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct Workspace {
+    /// Lowest corner (world frame, m).
     pub min: [f64; 3],
+    /// Highest corner (world frame, m).
     pub max: [f64; 3],
 }
 
 impl Workspace {
+    /// Whether `p` lies in the box (faces included).
     pub fn contains(&self, p: &Point3<f64>) -> bool {
         (0..3).all(|i| p[i] >= self.min[i] && p[i] <= self.max[i])
     }

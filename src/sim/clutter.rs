@@ -15,27 +15,35 @@ use crate::geometry::rng::CounterRng;
 /// One textured point of the scene.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SceneFeature {
+    /// Identity of the feature, unique in the scene (how a simulated match knows its point).
     pub id: u32,
     /// Position relative to the object's centre for object points, world position otherwise.
     pub position: Point3<f64>,
+    /// True for a point of the object (moves with it), false for the static background.
     pub on_object: bool,
 }
 
 /// The object (a ball of features) and the background.
 #[derive(Clone, Debug, PartialEq)]
 pub struct ClutterScene {
+    /// Centre of the object (world frame, m).
     pub object_centre: Point3<f64>,
+    /// The object's features first, then the background's.
     pub features: Vec<SceneFeature>,
 }
 
 /// Sizes of a scene.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct ClutterConfig {
+    /// Features on the object (uniform in its ball).
     pub object_features: usize,
+    /// Radius of the object's ball (m).
     pub object_radius_m: f64,
+    /// Background features (uniform in the background box).
     pub background_features: usize,
     /// Box the background fills (world frame).
     pub background_min: [f64; 3],
+    /// Highest corner of that box (world frame, m).
     pub background_max: [f64; 3],
 }
 
@@ -52,6 +60,8 @@ impl Default for ClutterConfig {
 }
 
 impl ClutterScene {
+    /// A seeded scene: the object's features uniform in a ball around `object_centre`, the
+    /// background's uniform in the box.
     pub fn new(object_centre: Point3<f64>, config: &ClutterConfig, seed: u64) -> Self {
         let mut rng = CounterRng::new(seed, 0x636c_7574);
         let mut features = Vec::new();

@@ -10,11 +10,14 @@ use crate::Result;
 /// The eye-in-hand camera: its intrinsics and where the robot holds it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FreeCamera {
+    /// Pinhole intrinsics (px).
     pub intrinsics: PinholeCamera,
+    /// Pose of the camera in the world (camera x right, y down, z forward; m).
     pub world_from_camera: Isometry3<f64>,
 }
 
 impl FreeCamera {
+    /// The same camera as a [`PosedCamera`] (`camera_from_world`).
     pub fn posed(&self) -> PosedCamera {
         PosedCamera::new(self.intrinsics, self.world_from_camera.inverse())
     }
@@ -26,6 +29,7 @@ impl FreeCamera {
         self.world_from_camera *= se3_exp(screw, dt_s);
     }
 
+    /// Optical centre (world frame, m).
     pub fn centre_world(&self) -> Point3<f64> {
         self.world_from_camera * Point3::origin()
     }

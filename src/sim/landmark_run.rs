@@ -20,14 +20,19 @@ use crate::control::Controller;
 use crate::geometry::PinholeCamera;
 use crate::{Error, Result};
 
+/// The scenario's name, as the CLI and the summary write it.
 pub const NAME: &str = "landmark-fov";
 /// r*: distance of the goal camera to the landmark centre.
 pub const GOAL_RADIUS_M: f64 = 1.2;
 /// Height of the landmark plane below the camera (y down).
 pub const PLANE_HEIGHT_M: f64 = 0.3;
+/// Side of the square landmark (m), points mode.
 pub const LANDMARK_SIDE_M: f64 = 0.5;
+/// Control rate of the loop (Hz).
 pub const CONTROL_RATE_HZ: f64 = 20.0;
+/// A run converges when it finishes within this distance of the goal (m)...
 pub const POSITION_TOLERANCE_M: f64 = 0.02;
+/// ... and within this heading error (degrees).
 pub const HEADING_TOLERANCE_DEG: f64 = 1.0;
 /// Farthest start accepted: the paper starts outside the annulus (r > r_max) and enters it.
 pub const MAX_START_RADIUS_FACTOR: f64 = 2.5;

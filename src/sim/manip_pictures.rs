@@ -33,7 +33,9 @@ const PICK: Rgb<u8> = Rgb([240, 60, 230]);
 /// A binocular step kept for pictures: both frames and what the law was given.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BinocularKept {
+    /// Index of the control step.
     pub step: usize,
+    /// Both cameras' rendered frames at this step (camera 1, camera 2).
     pub frames: [GrayImage; 2],
     /// The end-effector detections handed to the law (after any scripted occlusion or wrong
     /// detection), per camera.
@@ -109,7 +111,9 @@ impl BinocularPictures {
 /// A search step kept for pictures: the mobile camera's view and what the search made of it.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SearchKept {
+    /// Index of the control step.
     pub step: usize,
+    /// The search phase after the step (as in steps.csv).
     pub phase: &'static str,
     /// The mobile camera's rendered view at this step (rendered for the picture alone when
     /// the law chained no view this step).
@@ -133,7 +137,9 @@ impl KeptStep for SearchKept {
 /// What a search pixel-mode run keeps for its pictures.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SearchPictures {
+    /// The fixed camera's rendered frame.
     pub fixed_frame: GrayImage,
+    /// Radius of the pattern patch around the pick (fixed-frame px), drawn as a circle.
     pub patch_radius_px: f64,
     /// The pattern's keypoints (fixed frame).
     pub pattern: Vec<[f64; 2]>,

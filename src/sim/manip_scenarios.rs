@@ -19,6 +19,7 @@ pub const MANIP_SCENARIOS: [&str; 2] = ["binocular-eye-to-hand", "epipolar-line-
 /// What the caller may vary (the CLI's options).
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct ManipOptions {
+    /// Seed of the run.
     pub seed: u64,
     /// Detection noise (px); None for the scenario's default.
     pub noise_px: Option<f64>,
@@ -39,7 +40,9 @@ pub struct ManipOptions {
 /// A finished manipulator run.
 #[derive(Debug, Clone)]
 pub enum ManipRun {
+    /// A binocular eye-to-hand run and its recorded steps.
     Binocular(BinocularRun, Recording),
+    /// An epipolar search run and its recorded steps.
     Search(SearchRun, Recording),
 }
 
@@ -270,6 +273,7 @@ fn search_recording(run: &SearchRun) -> Result<Recording> {
 }
 
 impl ManipRun {
+    /// The recorded steps (what steps.csv holds).
     pub fn recording(&self) -> &Recording {
         match self {
             ManipRun::Binocular(_, r) | ManipRun::Search(_, r) => r,

@@ -34,6 +34,7 @@ pub struct ActuationNoise {
 pub const DRIFT_RAD_PER_UNIT: f64 = 0.5 * std::f64::consts::PI / 180.0;
 
 impl ActuationNoise {
+    /// `Error::InvalidInput` unless `relative_sigma` is finite and in [0, 0.5].
     pub fn validate(&self) -> Result<()> {
         if !(self.relative_sigma.is_finite() && (0.0..=0.5).contains(&self.relative_sigma)) {
             return Err(Error::InvalidInput(format!(
@@ -45,15 +46,20 @@ impl ActuationNoise {
     }
 }
 
+/// How a closed loop from pixels runs.
 #[derive(Debug, Clone)]
 pub struct PixelLoopConfig {
+    /// The base that carries the camera.
     pub base: Base,
+    /// Control rate (Hz).
     pub control_rate_hz: f64,
+    /// Longest run (s of simulated time).
     pub max_time_s: f64,
     /// Seed of the image noise and the actuation noise.
     pub seed: u64,
     /// Supersampling and image noise of every frame (the noise seed is derived per frame).
     pub render: RenderOptions,
+    /// How commands are executed.
     pub actuation: ActuationNoise,
     /// Consecutive held steps (too little in view) after which the run stops.
     pub max_held_steps: usize,
@@ -92,39 +98,62 @@ pub fn marker_matches(current: &[Option<[f64; 2]>], goal: &[Option<[f64; 2]>]) -
 /// A frame kept for pictures, with what the pipeline made of it.
 #[derive(Debug, Clone)]
 pub struct KeptFrame {
+    /// Index of the control step.
     pub step: usize,
+    /// Simulated time of the step (s).
     pub time_s: f64,
+    /// The rendered current frame.
     pub frame: GrayImage,
+    /// The front end's matches of that frame against the goal frame (level-0 px).
     pub matches: Vec<Match>,
+    /// Inlier flag per match from the step's estimate (all false without one).
     pub inliers: Vec<bool>,
+    /// The step's F (`x_desiredᵀ F x_current = 0`) when it estimated one.
     pub fundamental: Option<nalgebra::Matrix3<f64>>,
+    /// The law's phase after the step.
     pub phase: String,
 }
 
 /// Mean wall-clock milliseconds per step of each stage.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct StageMeans {
+    /// Rendering the current frame.
     pub render: f64,
+    /// The front end (or the marker detector); on the GPU backend it includes the frame's
+    /// rendering, which shares its submission.
     pub frontend: f64,
+    /// The two-view estimate.
     pub estimate: f64,
+    /// The law's step.
     pub control: f64,
 }
 
+/// What a closed loop from pixels gave.
 #[derive(Debug, Clone)]
 pub struct PixelLoopResult {
+    /// Every step: true state, command, phase, series.
     pub recording: Recording,
+    /// True pose at the end (goal camera frame).
     pub final_pose: PlanarPose,
+    /// Why the run ended.
     pub stop_reason: StopReason,
     /// Smallest distance (px) of a correspondence handed to the law to the image border.
     pub min_image_margin_px: f64,
+    /// Steps that held a zero command (too few correspondences or a dropped frame).
     pub held_steps: usize,
+    /// Frames rendered, the goal frame included.
     pub frames_rendered: usize,
+    /// Mean front-end matches per step.
     pub mean_matches: f64,
+    /// Mean estimate inliers per step.
     pub mean_inliers: f64,
+    /// Mean wall-clock time per step of each stage.
     pub stage_ms: StageMeans,
     /// Control steps per wall-clock second over the whole loop.
     pub steps_per_second: f64,
+    /// The rendered goal frame.
     pub goal_frame: GrayImage,
+    /// The kept frames, when `keep_every` was set.
     pub kept: Vec<KeptFrame>,
 }
 

@@ -32,6 +32,7 @@ pub struct TwoViews {
 }
 
 impl TwoViews {
+    /// The two frames side by side: `left` (current) on the left, `right` (desired) on the right.
     pub fn new(left: &GrayImage, right: &GrayImage) -> Self {
         let scale = |image: &GrayImage| if image.width() < 480 { 2 } else { 1 };
         let scales = [scale(left), scale(right)];
@@ -101,6 +102,7 @@ impl TwoViews {
         }
     }
 
+    /// The finished picture.
     pub fn into_image(self) -> RgbImage {
         self.picture.canvas
     }
@@ -166,11 +168,13 @@ pub fn line_in_current(f: &Matrix3<f64>, desired: [f64; 2]) -> [f64; 3] {
 
 /// Pictures written per run at most, and animation frames at most.
 pub const MAX_PICTURES: usize = 40;
+/// See [`MAX_PICTURES`].
 pub const MAX_ANIMATION_FRAMES: usize = 120;
 
 /// A step kept for pictures (the mobile scenarios' [`KeptFrame`], the manipulator scenarios'
 /// kept steps): which control step it is.
 pub trait KeptStep {
+    /// Index of the control step.
     fn step(&self) -> usize;
 }
 

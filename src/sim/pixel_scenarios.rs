@@ -25,11 +25,15 @@ use crate::{Error, Result};
 /// What pixel mode adds to the scenario options.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct PixelOptions {
+    /// Where the front end runs (`cpu`, `gpu`, or `auto`).
     pub backend: Backend,
+    /// Rendered frame width (px), 16..=4096.
     pub width: u32,
+    /// Rendered frame height (px), 16..=4096.
     pub height: u32,
     /// σ of the Gaussian noise added to every rendered frame, grey levels.
     pub image_noise_grey: f64,
+    /// How commands are executed.
     pub actuation: ActuationNoise,
     /// Keep every this many frames for pictures and the animation.
     pub keep_every: Option<usize>,
@@ -68,6 +72,9 @@ impl Default for PixelOptions {
 }
 
 impl PixelOptions {
+    /// `Error::InvalidInput` unless the image size is in 16..=4096 on both sides, the image noise
+    /// in [0, 16] grey levels, `dropped_frames` in [0, 0.5], `keep_every` at least 1 and the
+    /// actuation noise valid.
     pub fn validate(&self) -> Result<()> {
         if !(16..=4096).contains(&self.width) || !(16..=4096).contains(&self.height) {
             return Err(Error::InvalidInput(format!(
@@ -111,6 +118,7 @@ pub fn scaled_camera(native: &PinholeCamera, width: u32, height: u32) -> Result<
 /// A few scene points per box (centre and corners) that stand for it in the start checks.
 #[derive(Debug, Clone)]
 pub struct PixelScene {
+    /// The textured quads the frames are rendered from.
     pub render: RenderScene,
     /// Points of the textured objects, for the start check and the trajectory plot.
     pub landmarks: Scene,
@@ -261,6 +269,7 @@ pub fn pixel_tolerances((position_m, heading_deg): (f64, f64)) -> (f64, f64) {
 
 /// Fraction of the goal's objects a start must see, per scenario.
 pub const NONHOLONOMIC_MIN_IN_VIEW: f64 = 0.5;
+/// See [`NONHOLONOMIC_MIN_IN_VIEW`].
 pub const AUTO_EPIPOLAR_MIN_IN_VIEW: f64 = 1.0;
 
 /// How far behind the goal (m) the law's path may take the robot in pixel mode: beyond it the

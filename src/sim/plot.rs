@@ -52,7 +52,9 @@ fn plot_err(path: &Path, e: impl std::fmt::Display) -> Error {
 /// A labelled pose drawn on the trajectory (start, goal...), with an optional heading arrow.
 #[derive(Debug, Clone)]
 pub struct PoseMarker {
+    /// Text drawn beside the pose.
     pub label: String,
+    /// Position in plot coordinates.
     pub at: (f64, f64),
     /// Direction of the arrow in plot coordinates (radians from +x toward +y), if any.
     pub arrow_angle_rad: Option<f64>,
@@ -61,13 +63,17 @@ pub struct PoseMarker {
 /// A path in a plane, coloured by phase.
 #[derive(Debug, Clone, Default)]
 pub struct TrajectoryPlot {
+    /// Title above the plot.
     pub title: String,
+    /// Label of the horizontal axis.
     pub x_label: String,
+    /// Label of the vertical axis.
     pub y_label: String,
     /// Path points in plot coordinates.
     pub points: Vec<(f64, f64)>,
     /// Phase of each point (same length as `points`).
     pub phases: Vec<String>,
+    /// Labelled poses (start, goal...).
     pub markers: Vec<PoseMarker>,
     /// Scene points (drawn as small grey crosses).
     pub scene: Vec<(f64, f64)>,
@@ -78,14 +84,18 @@ pub struct TrajectoryPlot {
 /// One named curve of a time plot.
 #[derive(Debug, Clone)]
 pub struct Series {
+    /// Legend name of the curve.
     pub name: String,
+    /// (time s, value) points, in time order.
     pub points: Vec<(f64, f64)>,
 }
 
 /// One panel of a time plot: curves sharing a y axis.
 #[derive(Debug, Clone)]
 pub struct Panel {
+    /// Label of the panel's y axis.
     pub y_label: String,
+    /// The curves of the panel.
     pub series: Vec<Series>,
     /// Plot log10(|value|) (values of zero are clamped to 1e-12).
     pub log_y: bool,

@@ -10,6 +10,7 @@ use crate::{Error, Result};
 /// How the simulated camera measures.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SensorModel {
+    /// Intrinsics and image size (px).
     pub camera: PinholeCamera,
     /// Standard deviation of the Gaussian noise on each pixel coordinate.
     pub noise_px: f64,
@@ -24,6 +25,8 @@ pub struct SensorModel {
 }
 
 impl SensorModel {
+    /// A sensor with the given noise (px, ≥ 0) and false-match probability (in [0, 1)), a bounded
+    /// field of view and a 5 cm minimum depth; `Error::InvalidInput` otherwise.
     pub fn new(camera: PinholeCamera, noise_px: f64, outlier_fraction: f64) -> Result<Self> {
         if !(noise_px.is_finite() && noise_px >= 0.0) {
             return Err(Error::InvalidInput(format!(

@@ -11,6 +11,7 @@ use crate::{Error, Result};
 /// One control step.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StepRecord {
+    /// Simulated time at the step's start (s).
     pub time_s: f64,
     /// True state, one value per `Recording::state_names` entry (scoring only, never fed back).
     pub state: Vec<f64>,
@@ -32,6 +33,7 @@ pub struct Recording {
 }
 
 impl Recording {
+    /// An empty recording with these state and command column names.
     pub fn new<S: AsRef<str>>(state_names: &[S], command_names: &[S]) -> Self {
         Self {
             state_names: state_names.iter().map(|s| s.as_ref().to_string()).collect(),
@@ -72,14 +74,17 @@ impl Recording {
         Ok(())
     }
 
+    /// The steps, in time order.
     pub fn steps(&self) -> &[StepRecord] {
         &self.steps
     }
 
+    /// Names of the true-state columns.
     pub fn state_names(&self) -> &[String] {
         &self.state_names
     }
 
+    /// Names of the command columns.
     pub fn command_names(&self) -> &[String] {
         &self.command_names
     }

@@ -11,6 +11,7 @@ pub struct SimRng {
 }
 
 impl SimRng {
+    /// A generator for `seed`: the same seed gives the same draws.
     pub fn new(seed: u64) -> Self {
         Self {
             generator: SplitMix64::new(seed ^ 0x9E37_79B9_7F4A_7C15),
@@ -18,6 +19,7 @@ impl SimRng {
         }
     }
 
+    /// The next 64 random bits.
     pub fn next_u64(&mut self) -> u64 {
         self.generator.next_u64()
     }

@@ -40,11 +40,14 @@ impl Base {
     }
 }
 
+/// How a closed loop in points mode runs.
 #[derive(Debug, Clone)]
 pub struct LoopConfig {
+    /// The base that carries the camera.
     pub base: Base,
     /// Control (and camera) rate; the pose is integrated exactly between control steps.
     pub control_rate_hz: f64,
+    /// Longest run (s of simulated time).
     pub max_time_s: f64,
     /// Seed of the measurement noise and false matches.
     pub seed: u64,
@@ -66,8 +69,10 @@ pub enum StopReason {
     /// Pixel mode: the frames gave too few usable correspondences with the goal frame for
     /// this long; the robot held a zero command and was stopped.
     TooFewCorrespondences {
+        /// How long the correspondences were too few (s).
         seconds: f64,
     },
+    /// `max_time_s` ran out before any other stop.
     TimeLimit,
 }
 
@@ -92,10 +97,14 @@ impl std::fmt::Display for StopReason {
     }
 }
 
+/// What a closed loop in points mode gave.
 #[derive(Debug, Clone)]
 pub struct LoopResult {
+    /// Every step: true state, command, phase, series.
     pub recording: Recording,
+    /// True pose at the end (goal camera frame).
     pub final_pose: PlanarPose,
+    /// Why the run ended.
     pub stop_reason: StopReason,
     /// Smallest signed distance (px) of a goal-visible scene point's true projection to the
     /// image border over the run (negative: outside the image).
@@ -104,7 +113,9 @@ pub struct LoopResult {
     pub max_points_lost: usize,
 }
 
+/// Names of the true-state columns of a planar run (goal camera frame: m, m, rad).
 pub const STATE_NAMES: [&str; 3] = ["x_m", "z_m", "heading_rad"];
+/// Names of the command columns of a planar run (m/s, m/s, rad/s).
 pub const COMMAND_NAMES: [&str; 3] = ["forward_mps", "lateral_mps", "yaw_rate_rps"];
 
 /// Runs `controller` from `start` toward the goal camera pose (the frame origin) until it

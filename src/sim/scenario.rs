@@ -25,8 +25,11 @@ pub const SCENARIOS: [&str; 3] = ["nonholonomic-epipole", "auto-epipolar", "land
 /// What the caller may vary.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScenarioOptions {
+    /// Seed of every random choice of the run (noise, false matches, estimates).
     pub seed: u64,
+    /// Points mode: σ of the Gaussian noise on each projected pixel coordinate (px).
     pub noise_px: f64,
+    /// Points mode: probability that a match is false, in [0, 1).
     pub outlier_fraction: f64,
     /// Start pose; `None` for the scenario's default (the paper's, where it gives one).
     pub start: Option<PlanarPose>,
@@ -49,40 +52,62 @@ impl Default for ScenarioOptions {
 /// The summary `--json` prints and `summary.json` holds.
 #[derive(Debug, Clone, serde::Serialize)]
 pub struct Summary {
+    /// Scenario name (`nonholonomic-epipole`, `auto-epipolar`, `landmark-fov`).
     pub scenario: String,
+    /// The law finished within both tolerances of the goal.
     pub converged: bool,
+    /// True distance to the goal at the end (m; scoring only).
     pub final_position_error_m: f64,
+    /// True |heading error| at the end (degrees).
     pub final_heading_error_deg: f64,
+    /// Distance from the start to the goal (m).
     pub initial_distance_m: f64,
+    /// Largest final distance that counts as converged (m).
     pub position_tolerance_m: f64,
+    /// Largest final |heading error| that counts as converged (degrees).
     pub heading_tolerance_deg: f64,
+    /// Control steps recorded.
     pub steps: usize,
+    /// Simulated time of the last step (s).
     pub sim_time_s: f64,
     /// Smallest distance of a goal-visible point's true projection to the image border; negative
     /// when points left the nominal image (the unbounded field of view of paper 000).
     pub min_image_margin_px: f64,
+    /// Most goal-visible points lost (behind the camera or out of the image) at one step.
     pub max_points_lost: usize,
+    /// Simulated time spent in each of the law's phases (s).
     pub phase_durations_s: BTreeMap<String, f64>,
+    /// Why the run ended, in words.
     pub stop_reason: String,
+    /// Seed of the run.
     pub seed: u64,
+    /// Points-mode pixel noise σ (px), as asked.
     pub noise_px: f64,
+    /// Points-mode false-match probability, as asked.
     pub outlier_fraction: f64,
+    /// Factor on the focal length the law is told (1 = calibrated).
     pub focal_scale: f64,
+    /// Start position x (goal camera frame, m).
     pub start_x_m: f64,
+    /// Start position z (goal camera frame, m).
     pub start_z_m: f64,
+    /// Start heading (degrees; 0 = the goal's optical axis).
     pub start_heading_deg: f64,
     /// "points" (projected scene points) or "pixels" (rendered images only).
     pub sensing: String,
     /// The front end's backend in pixel mode ("cpu" or "gpu"); "none" in points mode.
     pub backend: String,
+    /// Image size (px): width, height.
     pub image_size: [u32; 2],
     /// Control steps per wall-clock second, whole loop (rendering included in pixel mode).
     pub steps_per_second: f64,
+    /// Wall-clock duration of the run (s; NaN until the runner measures it).
     pub wall_time_s: f64,
     /// Mean correspondences per step (matches of the front end in pixel mode).
     pub mean_matches: f64,
     /// Mean inliers of the pipeline's estimate per step (pixel mode only).
     pub mean_inliers: Option<f64>,
+    /// Frames rendered (pixel mode; 0 in points mode).
     pub frames_rendered: usize,
     /// Steps that held a zero command because the frame gave too little to act on.
     pub held_steps: usize,
@@ -90,32 +115,47 @@ pub struct Summary {
     pub stage_ms: Option<StageMeans>,
     /// σ of the image noise (grey levels) and of the relative actuation error (pixel mode).
     pub image_noise_grey: f64,
+    /// See `image_noise_grey`.
     pub actuation_noise: f64,
 }
 
 /// What pixel mode measures beyond the points-mode summary.
 #[derive(Debug, Clone)]
 pub struct PixelFigures {
+    /// The front end's backend ("cpu" or "gpu").
     pub backend: String,
+    /// Image size (px): width, height.
     pub image_size: [u32; 2],
+    /// Control steps per wall-clock second, whole loop.
     pub steps_per_second: f64,
+    /// Mean front-end matches per step.
     pub mean_matches: f64,
+    /// Mean inliers of the pipeline's estimate per step.
     pub mean_inliers: f64,
+    /// Frames rendered, the goal frame included.
     pub frames_rendered: usize,
+    /// Steps that held a zero command.
     pub held_steps: usize,
+    /// Mean wall-clock milliseconds per step of each stage.
     pub stage_ms: StageMeans,
+    /// σ of the image noise (grey levels).
     pub image_noise_grey: f64,
+    /// σ of the relative actuation error.
     pub actuation_noise: f64,
 }
 
 /// A finished scenario run: the summary, the step log and what the plots need.
 #[derive(Debug, Clone)]
 pub struct ScenarioRun {
+    /// What the run achieved.
     pub summary: Summary,
+    /// Every step: true state, command, phase, series.
     pub recording: Recording,
+    /// The scene points seen from above, (x, z) in m, for the trajectory plot.
     pub scene_xz: Vec<(f64, f64)>,
     /// (panel y label, series names, log scale) for the law's own signals plot.
     pub signal_panels: Vec<(String, Vec<String>, bool)>,
+    /// Reference circles ((x, z) centre, radius; m) drawn on the trajectory plot, e.g. an annulus.
     pub circles: Vec<((f64, f64), f64)>,
     /// The goal frame and the kept frames of a pixel-mode run, for pictures.
     pub pixels: Option<PixelLoopResult>,

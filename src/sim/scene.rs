@@ -4,8 +4,10 @@
 use super::rng::SimRng;
 use crate::{Error, Result};
 
+/// A set of 3-D points (goal camera frame, m).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scene {
+    /// The points `[x, y, z]` (m).
     pub points: Vec<[f64; 3]>,
 }
 

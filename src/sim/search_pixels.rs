@@ -122,6 +122,8 @@ impl Default for SearchPixelConfig {
 }
 
 impl SearchPixelConfig {
+    /// `Error::InvalidConfig` unless `fixed_scale` is in 1..=4, the sizes, cells, patch radius and
+    /// `true_match_px` are finite and > 0, `ray_clearance_m` ≥ 0 and `max_features` in 1..=65536.
     pub fn validate(&self) -> Result<()> {
         let positive = [
             self.object_half_m,
@@ -163,13 +165,17 @@ pub struct SearchPixelFigures {
     /// law's step (the depth posterior included). On the GPU backend the frame is rendered in
     /// the front end's submission: `render` is 0 and `frontend` holds both.
     pub stage_ms: StageMeans,
+    /// σ of the Gaussian noise added to every rendered frame (grey levels).
     pub image_noise_grey: f64,
+    /// σ of the relative actuation error of the executed screw (0 = none).
     pub actuation_noise: f64,
+    /// Size of the fixed camera's frame (px): width, height.
     pub fixed_image_size: [u32; 2],
     /// Whether the fixed frame shows the object at the first pick.
     pub pick_shows_object: bool,
     /// Pattern keypoints (fixed frame, within the patch) and how many lie on the object.
     pub pattern_keypoints: usize,
+    /// Of those, the keypoints on the object.
     pub pattern_on_object: usize,
     /// Mobile-frame pixels that show the object at the start (0: out of view).
     pub object_pixels_at_start: usize,
@@ -179,6 +185,7 @@ pub struct SearchPixelFigures {
     pub mean_candidates: f64,
     /// Fraction of the matcher's matches that are true (scoring only).
     pub true_match_fraction: f64,
+    /// Wall-clock duration of the loop (s; pictures excluded).
     pub wall_time_s: f64,
 }
 
@@ -190,10 +197,13 @@ const WALL_TOP_M: f64 = 1.4;
 /// The rendered scene and where the object's quads are in it.
 #[derive(Clone, Debug)]
 pub struct SearchPixelScene {
+    /// The textured quads the frames are rendered from.
     pub render: RenderScene,
+    /// Centre of the object box (world frame, m).
     pub object_centre: Point3<f64>,
     /// Unit normal of the object's face toward the fixed camera.
     pub object_front: Vector3<f64>,
+    /// Half edge of the object's cube (m).
     pub object_half_m: f64,
     object_quads: std::ops::Range<usize>,
 }
@@ -407,8 +417,12 @@ fn surface_point(camera: &PosedCamera, depth: &[f32], px: [f64; 2]) -> Option<Po
 /// Keypoints of one frame with their level-0 positions, descriptors and same-point groups.
 #[derive(Clone, Debug, Default)]
 pub struct FrameFeatures {
+    /// Level-0 positions (px).
     pub positions: Vec<[f64; 2]>,
+    /// 256-bit descriptors, one per keypoint.
     pub descriptors: Vec<Descriptor>,
+    /// Same-point group label per keypoint (one corner detected on several levels shares
+    /// one): the matcher takes the second-best distance outside the best's group.
     pub groups: Vec<u32>,
 }
 
@@ -441,10 +455,12 @@ impl FrameFeatures {
         }
     }
 
+    /// Number of keypoints.
     pub fn len(&self) -> usize {
         self.positions.len()
     }
 
+    /// True when there are no keypoints.
     pub fn is_empty(&self) -> bool {
         self.positions.is_empty()
     }
@@ -453,8 +469,11 @@ impl FrameFeatures {
 /// One match of the pattern in a mobile frame.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct PatternMatch {
+    /// The matched keypoint's pixel in the mobile frame (level-0 px).
     pub mobile_px: [f64; 2],
+    /// Index of the matched pattern keypoint.
     pub pattern_index: usize,
+    /// Hamming distance of the two descriptors (0..=256).
     pub distance: u32,
 }
 
@@ -512,11 +531,15 @@ pub struct FrameSource {
     seed: u64,
     /// Accumulated milliseconds and frames.
     pub render_ms: f64,
+    /// Accumulated front-end milliseconds.
     pub frontend_ms: f64,
+    /// Mobile frames rendered for the law.
     pub frames: usize,
 }
 
 impl FrameSource {
+    /// A frame source on `pixel.backend` with the given front-end configuration; `seed` derives
+    /// each frame's image-noise seed.
     pub fn new(pixel: &PixelOptions, seed: u64, config: FrontendConfig) -> Result<Self> {
         let frontend = Frontend::new(config, pixel.backend)?
             .keep_keypoints(true)
@@ -540,10 +563,12 @@ impl FrameSource {
         })
     }
 
+    /// "cpu" or "gpu".
     pub fn backend_name(&self) -> &'static str {
         self.frontend.backend_name()
     }
 
+    /// The front end's configuration.
     pub fn config(&self) -> &FrontendConfig {
         self.frontend.config()
     }

@@ -31,10 +31,15 @@ use crate::{Error, Result};
 /// One search run.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SearchScenario {
+    /// Seed of the scene, the object's depth and motion, the pick noise and the matcher.
     pub seed: u64,
+    /// Control period (s).
     pub dt_s: f64,
+    /// Longest run (s); the search gives up after it.
     pub max_duration_s: f64,
+    /// Distance from the fixed camera to the segment's near end, along the ray (m).
     pub segment_near_m: f64,
+    /// Length of the search segment (m).
     pub segment_length_m: f64,
     /// Object depth along the segment; None draws one in [0.15, L − 0.15] from the seed.
     pub object_depth_m: Option<f64>,
@@ -46,10 +51,15 @@ pub struct SearchScenario {
     /// Radius of the pattern patch around the pick (points mode; pixel mode scales it with the
     /// fixed image's width from this 640-pixel value).
     pub patch_radius_px: f64,
+    /// The object and the background features.
     pub clutter: ClutterConfig,
+    /// How the simulated matcher behaves (points mode).
     pub matcher: MatcherConfig,
+    /// The law's gains.
     pub gains: SearchGains,
+    /// How a matched depth updates the posterior.
     pub likelihood: DepthLikelihood,
+    /// When the search stops.
     pub stop: DepthStop,
     /// Overrides the pick (bad-input runs).
     pub picked_px: Option<[f64; 2]>,
@@ -93,23 +103,36 @@ impl Default for SearchScenario {
 /// One recorded step.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct SearchStep {
+    /// Time since the start (s).
     pub t_s: f64,
+    /// Phase after the step: `centring`, `scan-near`, `scan-far`, `done` or `gave-up`.
     pub phase: &'static str,
+    /// ρ of the pick's epipolar line in the mobile image (normalised units).
     pub rho: f64,
+    /// θ − π/2 of that line (rad): zero when it is horizontal.
     pub theta_error_rad: f64,
+    /// ‖e₁‖, the primary task error.
     pub primary_error: f64,
+    /// x of the secondary error `e₂` (normalised units); NaN when not scanning.
     pub secondary_error_x: f64,
+    /// y of the secondary error `e₂`; NaN when not scanning.
     pub secondary_error_y: f64,
+    /// Commanded screw `(v, ω)` in the mobile camera frame (m/s, rad/s).
     pub screw: [f64; 6],
+    /// Mobile camera's optical centre (world frame, m).
     pub camera_position_m: [f64; 3],
+    /// Object centre (world frame, m).
     pub object_position_m: [f64; 3],
+    /// Matches the law used this step (0 when it chained no view).
     pub matches_used: usize,
 }
 
 /// What a search achieved.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SearchSummary {
+    /// Scenario name (`epipolar-line-search`).
     pub scenario: &'static str,
+    /// Seed of the run.
     pub seed: u64,
     /// "points" (simulated matcher) or "pixels" (rendered images).
     pub sensing: &'static str,
@@ -121,13 +144,18 @@ pub struct SearchSummary {
     /// mode: mean matches the matcher made along the line per mobile frame (candidates in the
     /// band matched to the pattern); those the law accepted are `mean_inliers`.
     pub mean_matches: f64,
+    /// The posterior's depth estimate along the final segment (m), refined below the bin size.
     pub depth_estimate_m: f64,
     /// Depth along the final segment of what the search looks for: the object's centre in
     /// points mode, the centre of the box face the fixed camera sees in pixel mode.
     pub true_depth_m: f64,
+    /// |estimate − truth| (m).
     pub depth_error_m: f64,
+    /// Width of one depth bin (m).
     pub bin_width_m: f64,
+    /// Whether the depth error is at most one bin.
     pub within_one_bin: bool,
+    /// The stop rule was met (not given up).
     pub converged: bool,
     /// Whether any part of the object (its bounding sphere) was in the mobile camera's view
     /// at the start.
@@ -135,21 +163,32 @@ pub struct SearchSummary {
     /// Angle between the mobile camera's optical axis and the direction to the object at the
     /// start (degrees).
     pub start_object_angle_deg: f64,
+    /// Largest ‖e₁‖ while scanning: how well the line stayed centred.
     pub primary_error_max_during_secondary: f64,
+    /// The gains' `primary_threshold`, for comparison.
     pub primary_threshold: f64,
     /// Rate of the exponential fitted to ‖e₁‖ while centring, over the steps whose screw is
     /// not saturated (the exponential regime).
     pub primary_rate_per_s: f64,
+    /// R² of that fit (1 = a perfect exponential).
     pub primary_fit_r2: f64,
+    /// Views chained into the posterior.
     pub views_used: usize,
+    /// Matches used over all chained views.
     pub matches_used: usize,
+    /// Posterior mass within ±1 bin of its maximum at the end.
     pub posterior_mass_near_map: f64,
+    /// Entropy of the final posterior (bits).
     pub posterior_entropy_bits: f64,
+    /// Control steps run.
     pub steps: usize,
+    /// Simulated time of the last step (s).
     pub duration_s: f64,
+    /// Speed of the object while the line was centred (m/s).
     pub object_speed_m_s: f64,
     /// The final search segment's end points (world frame).
     pub segment_near_point_m: [f64; 3],
+    /// Far end (world frame, m).
     pub segment_far_point_m: [f64; 3],
     /// Pixel mode's figures at the top level: the rest of the keys every pixel-mode summary
     /// has (`steps_per_second`, `mean_inliers`, `frames_rendered`, `stage_ms`) and this
@@ -158,11 +197,14 @@ pub struct SearchSummary {
     pub pixels: Option<SearchPixelFigures>,
 }
 
+/// A finished search run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SearchRun {
+    /// Every step, in order.
     pub steps: Vec<SearchStep>,
     /// Posterior after each view (views × bins).
     pub posterior_history: Vec<Vec<f64>>,
+    /// What the search achieved.
     pub summary: SearchSummary,
     /// Pixel mode with `keep_every`: the kept steps' views, for pictures.
     pub pictures: Option<SearchPictures>,

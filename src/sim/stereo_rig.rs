@@ -35,6 +35,7 @@ pub struct ModelError {
 }
 
 impl ModelError {
+    /// No error: the law's model is the true rig.
     pub fn exact() -> Self {
         Self {
             focal_scale: [1.0, 1.0],
@@ -87,6 +88,7 @@ pub fn random_unit(rng: &mut CounterRng) -> Vector3<f64> {
 /// A rectangular table whose centre is the target; corners in order around it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Table {
+    /// The four corners, in order around the table (world frame, m).
     pub corners: [Point3<f64>; 4],
 }
 
@@ -100,6 +102,7 @@ impl Table {
         }
     }
 
+    /// The centre of the table: the mean of its corners (world frame, m).
     pub fn centre(&self) -> Point3<f64> {
         Point3::from(
             (self.corners[0].coords
