@@ -31,10 +31,7 @@ pub enum Error {
     },
     /// The device rejected a shader, a buffer or a submission.
     #[error("GPU error: {0}")]
-    Gpu(
-        /// wgpu's description of the failure.
-        String,
-    ),
+    Gpu(String),
     /// An image file that cannot be read or decoded.
     #[error("cannot read image {path}: {message}")]
     Image {
@@ -69,16 +66,10 @@ pub enum Error {
     },
     /// Input that breaks a documented precondition (sizes, lengths, NaN, ranges).
     #[error("invalid input: {0}")]
-    InvalidInput(
-        /// Which precondition, and the offending value.
-        String,
-    ),
+    InvalidInput(String),
     /// A configuration value out of its documented range.
     #[error("invalid configuration: {0}")]
-    InvalidConfig(
-        /// Which setting, its range and the offending value.
-        String,
-    ),
+    InvalidConfig(String),
     /// Too few correspondences for the model asked for.
     #[error("too few correspondences: {got}, the model needs at least {needed}")]
     TooFewCorrespondences {
@@ -107,8 +98,5 @@ pub enum Error {
     },
     /// Geometry from which the requested quantity is undefined.
     #[error("degenerate geometry: {0}")]
-    Degenerate(
-        /// What is undefined, and why.
-        String,
-    ),
+    Degenerate(String),
 }

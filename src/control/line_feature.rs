@@ -25,8 +25,8 @@ use crate::{Error, Result};
 /// A line of the image, in normalised coordinates, with `sin θ ≥ 0`.
 #[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct ImageLine {
-    /// Signed distance `ρ` of the line from the principal point (normalised units): `x cos θ + y
-    /// sin θ = ρ`.
+    /// `ρ` of `x cos θ + y sin θ = ρ`: the signed distance of the line from the principal
+    /// point (normalised units).
     pub rho: f64,
     /// Angle `θ` of the line's normal (rad), in [0, π] so that `sin θ ≥ 0`.
     pub theta_rad: f64,

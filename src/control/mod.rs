@@ -46,7 +46,7 @@ pub struct Command {
 }
 
 impl Command {
-    /// Standstill.
+    /// The zero command: standstill.
     pub const ZERO: Command = Command {
         forward_mps: 0.0,
         lateral_mps: 0.0,
@@ -71,7 +71,7 @@ pub enum ServoCommand {
     Planar(Command),
     /// Velocity of a point (the end effector), m/s, in the world (robot base) frame.
     Point {
-        /// x, y, z components.
+        /// x, y, z components (m/s).
         velocity_mps: [f64; 3],
     },
     /// Camera twist in the camera frame: linear m/s and angular rad/s.

@@ -71,7 +71,8 @@ impl Bitangents {
         self.lines.len()
     }
 
-    /// True when there are no bitangents (never, for a value [`Bitangents::new`] returned).
+    /// True when there are no bitangents (never for one built by [`Bitangents::new`], which
+    /// needs 3).
     pub fn is_empty(&self) -> bool {
         self.lines.is_empty()
     }

@@ -187,7 +187,7 @@ impl Degeneracy {
 /// Wall-clock time per phase, milliseconds (not part of the deterministic output).
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
 pub struct Timings {
-    /// Normalising and preparing the correspondences for the scorer.
+    /// Normalising the correspondences, preparing them and handing them to the scorer.
     pub prepare_ms: f64,
     /// Drawing minimal samples and solving them for hypotheses.
     pub sampling_ms: f64,

@@ -35,7 +35,8 @@ impl CameraEvent {
 /// One binocular run.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct BinocularScenario {
-    /// Seed of the start draw and of the detection noise.
+    /// Seed of every random draw: the model error's axis, the scene points of the pair's F,
+    /// the start (when not given) and the detection noise.
     pub seed: u64,
     /// How far the law's camera model is from the true rig.
     pub model_error: ModelError,

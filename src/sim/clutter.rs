@@ -15,7 +15,8 @@ use crate::geometry::rng::CounterRng;
 /// One textured point of the scene.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct SceneFeature {
-    /// Identity of the feature, unique in the scene (how a simulated match knows its point).
+    /// Identity of the feature, unique in the scene; the pattern is a set of ids
+    /// ([`ClutterScene::reference_ids`]).
     pub id: u32,
     /// Position relative to the object's centre for object points, world position otherwise.
     pub position: Point3<f64>,

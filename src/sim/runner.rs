@@ -97,7 +97,8 @@ impl std::fmt::Display for StopReason {
     }
 }
 
-/// What a closed loop in points mode gave.
+/// What a closed loop gave: its recording, the final true pose and how it ended (pixel mode
+/// converts its own result into one for scoring).
 #[derive(Debug, Clone)]
 pub struct LoopResult {
     /// Every step: true state, command, phase, series.

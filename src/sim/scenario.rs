@@ -25,7 +25,8 @@ pub const SCENARIOS: [&str; 3] = ["nonholonomic-epipole", "auto-epipolar", "land
 /// What the caller may vary.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ScenarioOptions {
-    /// Seed of every random choice of the run (noise, false matches, estimates).
+    /// Seed of every random choice of the run (scene, noise, false matches, the law's
+    /// estimates).
     pub seed: u64,
     /// Points mode: σ of the Gaussian noise on each projected pixel coordinate (px).
     pub noise_px: f64,

@@ -31,7 +31,8 @@ use crate::{Error, Result};
 /// One search run.
 #[derive(Clone, Debug, PartialEq, serde::Serialize)]
 pub struct SearchScenario {
-    /// Seed of the scene, the object's depth and motion, the pick noise and the matcher.
+    /// Seed of the world (the object's place and motion, the clutter) and of every other
+    /// random draw of the run.
     pub seed: u64,
     /// Control period (s).
     pub dt_s: f64,

@@ -108,7 +108,7 @@ pub struct PairMatches {
     pub keypoints_current: usize,
     /// Keypoints detected in the desired image.
     pub keypoints_desired: usize,
-    /// The matches that passed the ratio and mutual tests.
+    /// The front end's matches, current ↔ desired.
     pub matches: Vec<Match>,
     /// Wall-clock time per stage, or one `total` when stages are not profiled separately (see
     /// [`Frontend::profile_stages`]); not deterministic.
