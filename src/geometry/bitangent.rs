@@ -66,10 +66,13 @@ impl Bitangents {
         })
     }
 
+    /// Number of bitangents (moving correspondences).
     pub fn len(&self) -> usize {
         self.lines.len()
     }
 
+    /// True when there are no bitangents (never for one built by [`Bitangents::new`], which
+    /// needs 3).
     pub fn is_empty(&self) -> bool {
         self.lines.is_empty()
     }
