@@ -90,6 +90,7 @@ fn prepared(
         &pixel,
         GeometryModel::Fundamental,
         SEED,
+        0.0,
         (case.law)(&camera),
     )
     .ok()?;

@@ -18,6 +18,7 @@ use std::time::Instant;
 use image::GrayImage;
 
 use crate::control::{Command, ControlOutput, Controller, Observation, ServoCommand};
+use crate::geometry::rng::hash3;
 use crate::geometry::{estimate_fundamental, estimate_homography, RansacConfig, TwoView};
 #[cfg(feature = "gpu")]
 use crate::gpu::GpuContext;
@@ -51,6 +52,42 @@ pub struct PipelineConfig {
     /// reported (`StepReport::over_budget`) and counted (`budget_overruns`). Its command is
     /// still returned: what a late command means is the robot's to decide.
     pub step_budget_ms: Option<f64>,
+    /// Fault injection, for tests and simulations (`None` on a robot): a share of each step's
+    /// matches is re-paired with another match's goal pixel before the estimator, as a matcher
+    /// that confuses two features would.
+    pub false_matches: Option<FalseMatches>,
+}
+
+/// Injected false matches: each match of a step is re-paired, with probability `fraction`,
+/// with the goal pixel of another match of the same step. Seeded per (seed, step, match), so a
+/// run is reproducible and the same on every backend.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct FalseMatches {
+    /// Probability that a match is re-paired, [0, 1).
+    pub fraction: f64,
+    /// Seed of the draws.
+    pub seed: u64,
+}
+
+impl FalseMatches {
+    /// Re-pairs a share of `matches` in place (step `step` of a run).
+    fn corrupt(&self, matches: &mut [Match], step: u64) {
+        let n = matches.len();
+        if n < 2 || self.fraction <= 0.0 {
+            return;
+        }
+        let goals: Vec<[f64; 2]> = matches.iter().map(|m| m.desired).collect();
+        let unit = |bits: u64| (bits >> 11) as f64 / (1u64 << 53) as f64;
+        for (i, m) in matches.iter_mut().enumerate() {
+            let draw = hash3(self.seed, step, 2 * i as u64);
+            if unit(draw) < self.fraction {
+                let other = (hash3(self.seed, step, 2 * i as u64 + 1) % (n as u64 - 1)) as usize;
+                // Any match but itself.
+                let j = if other >= i { other + 1 } else { other };
+                m.desired = goals[j];
+            }
+        }
+    }
 }
 
 impl Default for PipelineConfig {
@@ -74,6 +111,7 @@ impl Default for PipelineConfig {
             inliers_only: true,
             min_observations: 8,
             step_budget_ms: None,
+            false_matches: None,
         }
     }
 }
@@ -184,6 +222,14 @@ impl ServoPipeline {
                 "step budget must be a positive number of milliseconds, got {:?}",
                 config.step_budget_ms
             )));
+        }
+        if let Some(f) = config.false_matches {
+            if !(0.0..1.0).contains(&f.fraction) {
+                return Err(Error::InvalidConfig(format!(
+                    "injected false matches must be a share in [0, 1), got {}",
+                    f.fraction
+                )));
+            }
         }
         if config.min_observations == 0 {
             return Err(Error::InvalidConfig(
@@ -330,12 +376,15 @@ impl ServoPipeline {
 
     fn decide_unbudgeted(
         &mut self,
-        matches: Vec<Match>,
+        mut matches: Vec<Match>,
         (width, height): (u32, u32),
         frontend_ms: f64,
         dt_s: f64,
     ) -> Result<StepReport> {
         let time_s = self.time_s;
+        if let Some(injection) = self.config.false_matches {
+            injection.corrupt(&mut matches, self.steps);
+        }
         self.steps += 1;
         self.time_s += dt_s;
         let start = Instant::now();
@@ -542,5 +591,50 @@ mod tests {
         for bad in [0.0, -1.0, f64::NAN, f64::INFINITY] {
             assert!(pipeline(Some(bad)).is_err(), "budget {bad} accepted");
         }
+    }
+
+    #[test]
+    fn injected_false_matches_are_seeded_and_never_a_match_itself() {
+        let original: Vec<Match> = (0..2000)
+            .map(|i| Match {
+                current: [i as f64, 0.5 * i as f64],
+                desired: [i as f64 + 0.25, 0.5 * i as f64],
+                distance: 0,
+                current_index: i,
+                desired_index: i,
+            })
+            .collect();
+        let injection = FalseMatches {
+            fraction: 0.1,
+            seed: 7,
+        };
+        let corrupted = |step: u64| {
+            let mut m = original.clone();
+            injection.corrupt(&mut m, step);
+            m
+        };
+        let a = corrupted(3);
+        assert_eq!(a, corrupted(3), "same seed and step, same draws");
+        assert_ne!(a, corrupted(4), "another step, other draws");
+        let changed: Vec<usize> = (0..a.len())
+            .filter(|&i| a[i].desired != original[i].desired)
+            .collect();
+        // 10 % of 2000: 200, binomial σ ≈ 13.
+        assert!((150..=250).contains(&changed.len()), "{} re-paired", changed.len());
+        for &i in &changed {
+            // Re-paired with another match's goal pixel, never an invented one.
+            assert!(original.iter().any(|m| m.desired == a[i].desired));
+            assert_eq!(a[i].current, original[i].current);
+        }
+        // A config with a share outside [0, 1) is refused.
+        let config = PipelineConfig {
+            false_matches: Some(FalseMatches {
+                fraction: 1.0,
+                seed: 0,
+            }),
+            ..PipelineConfig::default()
+        };
+        let frontend = Frontend::new(FrontendConfig::default(), Backend::Cpu).unwrap();
+        assert!(ServoPipeline::new(frontend, config, Box::new(Slow)).is_err());
     }
 }

@@ -156,13 +156,6 @@ fn check_mode_options(args: &SimulateArgs) -> Result<()> {
                         .into(),
                 ));
             }
-            if args.outliers.is_some() {
-                return Err(Error::InvalidInput(
-                    "--outliers does not apply with --sensing pixels: false matches are \
-                     whatever the matcher makes"
-                        .into(),
-                ));
-            }
         }
     }
     Ok(())
@@ -241,6 +234,13 @@ fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
         return refuse(
             "--outliers",
             "its detections are marker centroids, paired by construction (use --noise)",
+        );
+    }
+    if search && args.sensing == Sensing::Pixels && args.outliers.is_some() {
+        return refuse(
+            "--outliers",
+            "in pixel mode its matches are the front end's (false matches in --outliers are \
+             injected for the mobile scenarios only)",
         );
     }
     if (name == "auto-epipolar" || search) && args.focal_scale.is_some() {

@@ -216,6 +216,7 @@ pub fn run(options: &ScenarioOptions, pixel: &PixelOptions) -> Result<ScenarioRu
         pixel,
         GeometryModel::Homography,
         options.seed,
+        options.outlier_fraction,
         Box::new(law),
     )?;
     let config = loop_config(

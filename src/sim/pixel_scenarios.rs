@@ -16,7 +16,7 @@ use crate::control::auto_epipolar::{AutoEpipolar, AutoEpipolarGains};
 use crate::control::nonholonomic_epipole::{NonholonomicEpipole, NonholonomicEpipoleGains};
 use crate::control::Controller;
 use crate::geometry::PinholeCamera;
-use crate::pipeline::{GeometryModel, PipelineConfig, ServoPipeline};
+use crate::pipeline::{FalseMatches, GeometryModel, PipelineConfig, ServoPipeline};
 use crate::render::{RenderOptions, RenderScene};
 use crate::vision::frontend::{Backend, Frontend};
 use crate::vision::FrontendConfig;
@@ -408,16 +408,22 @@ pub fn pixel_frontend_config() -> FrontendConfig {
 }
 
 /// The servo pipeline pixel mode runs a law in: the front end of [`pixel_frontend_config`] on
-/// `pixel.backend` (stage profiling off: one submission per frame), RANSAC seeded with `seed`.
+/// `pixel.backend` (stage profiling off: one submission per frame), RANSAC seeded with `seed`,
+/// and `false_matches` of the front end's matches re-paired before the estimator (`--outliers`).
 pub fn pipeline(
     pixel: &PixelOptions,
     model: GeometryModel,
     seed: u64,
+    false_matches: f64,
     law: Box<dyn Controller + Send>,
 ) -> Result<ServoPipeline> {
     let frontend = Frontend::new(pixel_frontend_config(), pixel.backend)?.profile_stages(false);
     let mut config = PipelineConfig {
         model,
+        false_matches: (false_matches > 0.0).then_some(FalseMatches {
+            fraction: false_matches,
+            seed: seed ^ 0xFA15_E0A7,
+        }),
         ..PipelineConfig::default()
     };
     config.ransac.seed = seed;
@@ -451,9 +457,13 @@ pub(crate) fn loop_config(
 /// Runs a mobile scenario by name in pixel mode.
 pub fn run(name: &str, options: &ScenarioOptions, pixel: &PixelOptions) -> Result<ScenarioRun> {
     pixel.validate()?;
-    if options.outlier_fraction != 0.0 {
+    if options.outlier_fraction != 0.0
+        && name == "landmark-fov"
+        && pixel.landmark == PixelLandmark::Leds
+    {
         return Err(Error::InvalidInput(
-            "--outliers does not apply in pixel mode: false matches are whatever the matcher makes"
+            "--outliers does not apply to the LED landmark: its four markers are identified, \
+             not matched (use --landmark texture)"
                 .into(),
         ));
     }
@@ -541,6 +551,7 @@ fn run_nonholonomic(options: &ScenarioOptions, pixel: &PixelOptions) -> Result<S
         pixel,
         GeometryModel::Fundamental,
         options.seed,
+        options.outlier_fraction,
         Box::new(law),
     )?;
     let config = loop_config(
@@ -590,6 +601,7 @@ fn run_auto_epipolar(options: &ScenarioOptions, pixel: &PixelOptions) -> Result<
         pixel,
         GeometryModel::Fundamental,
         options.seed,
+        options.outlier_fraction,
         Box::new(law),
     )?;
     let config = loop_config(pixel, Base::Holonomic, 5.0, 400.0, options.seed);
