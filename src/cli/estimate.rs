@@ -64,11 +64,11 @@ pub struct EstimateArgs {
     #[arg(long, value_enum, default_value_t = ScorerArg::Cpu)]
     scorer: ScorerArg,
     /// Inlier threshold in pixels.
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     threshold: f64,
-    #[arg(long, default_value_t = 0.999)]
+    #[arg(long, default_value_t = 0.999, allow_hyphen_values = true)]
     confidence: f64,
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     seed: u64,
     /// Most features kept per image (1 to 65536).
     #[arg(long, default_value_t = FrontendConfig::default().max_features,
@@ -114,6 +114,9 @@ fn cameras(
 }
 
 pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
+    // The RANSAC options are checked before the images are read and matched.
+    let ransac = ransac_config(args.threshold, args.confidence, args.seed);
+    ransac.validate()?;
     let (current_frame, desired_frame) = load_pair(args.current.clone(), args.desired.clone())?;
     let cams = cameras(
         &args,
@@ -132,7 +135,6 @@ pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
     let matched = frontend.match_pair(current, desired)?;
     let points_current: Vec<[f64; 2]> = matched.matches.iter().map(|m| m.current).collect();
     let points_desired: Vec<[f64; 2]> = matched.matches.iter().map(|m| m.desired).collect();
-    let ransac = ransac_config(args.threshold, args.confidence, args.seed);
     let kind = match args.model {
         EstimateModel::Homography => ModelKind::Homography,
         EstimateModel::Fundamental | EstimateModel::Essential => ModelKind::Fundamental,

@@ -25,13 +25,13 @@ pub struct FitArgs {
     #[arg(long, value_enum, default_value_t = ModelArg::Fundamental)]
     pub model: ModelArg,
     /// Inlier threshold in pixels (Sampson distance for F, transfer error for H).
-    #[arg(long, default_value_t = 1.0)]
+    #[arg(long, default_value_t = 1.0, allow_hyphen_values = true)]
     pub threshold: f64,
     /// RANSAC confidence in (0, 1).
-    #[arg(long, default_value_t = 0.999)]
+    #[arg(long, default_value_t = 0.999, allow_hyphen_values = true)]
     pub confidence: f64,
     /// Seed of the sampling.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, allow_negative_numbers = true)]
     pub seed: u64,
     /// Print JSON instead of text.
     #[arg(long)]

@@ -26,6 +26,14 @@ impl Output {
 
     /// Writes everything to standard output and flushes it.
     pub fn write_to_stdout(&self) -> std::io::Result<()> {
+        // std's `Stdout` takes EBADF (descriptor 1 closed, or open read-only) for success and
+        // drops the text; a duplicate of the descriptor reports it like any other write error.
+        #[cfg(unix)]
+        let mut stdout = {
+            use std::os::fd::AsFd;
+            std::fs::File::from(std::io::stdout().as_fd().try_clone_to_owned()?)
+        };
+        #[cfg(not(unix))]
         let mut stdout = std::io::stdout().lock();
         stdout.write_all(self.text.as_bytes())?;
         stdout.flush()

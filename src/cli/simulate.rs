@@ -26,15 +26,15 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "DIR")]
     out: Option<PathBuf>,
     /// Seed of the scene, noise and false matches.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     seed: u64,
     /// Gaussian pixel noise (standard deviation, px); default 0.5, or the manipulator
     /// scenario's own (0.05 px detections for binocular, 0.5 px matches for the search).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     noise: Option<f64>,
     /// Fraction of false correspondences per frame, in [0, 1) (default 0; not for
     /// binocular-eye-to-hand, whose marker detections are paired by construction).
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     outliers: Option<f64>,
     /// Start pose "x,z,heading": metres and degrees in the goal camera's frame
     /// (binocular-eye-to-hand: end-effector position "x,y,z", metres, world frame).
@@ -42,7 +42,7 @@ pub struct SimulateArgs {
     start: Option<String>,
     /// Scale of the focal length the law is told (1 = calibrated, the default; 0.8 = 20 %
     /// short): nonholonomic-epipole, landmark-fov and binocular-eye-to-hand.
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     focal_scale: Option<f64>,
     /// binocular-eye-to-hand: give the law the approximate camera model (focal lengths off
     /// 10 %, each camera's orientation off 3°, baseline off 5 %).
@@ -50,7 +50,7 @@ pub struct SimulateArgs {
     approximate_model: bool,
     /// epipolar-line-search: speed of the object (m/s, ≥ 0; default 0) while the line is
     /// being centred.
-    #[arg(long, allow_negative_numbers = true)]
+    #[arg(long, allow_hyphen_values = true)]
     object_speed: Option<f64>,
     /// What the law sees: `points` (projected scene points, paired by index) or `pixels`
     /// (rendered images only: front end matches, estimated geometry, bounded field of view).
@@ -60,13 +60,18 @@ pub struct SimulateArgs {
     #[arg(long, value_parser = super::backend::parser(), default_value = "cpu")]
     backend: Backend,
     /// Pixel mode: image size WxH.
-    #[arg(long, value_name = "WxH", default_value = "320x240")]
+    #[arg(
+        long,
+        value_name = "WxH",
+        default_value = "320x240",
+        allow_hyphen_values = true
+    )]
     size: String,
     /// Pixel mode: Gaussian noise on every rendered frame, σ in grey levels (0 to 16).
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     image_noise: f64,
     /// Pixel mode: relative speed error per step (σ, e.g. 0.02 for 2 %) plus heading drift.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     actuation_noise: f64,
     /// landmark-fov, pixel mode: `leds` (the paper's four LEDs, found by brightness; the
     /// default) or `texture` (a textured square matched by the front end; starts near the
@@ -75,7 +80,7 @@ pub struct SimulateArgs {
     landmark: Option<LandmarkArg>,
     /// Pixel mode, mobile scenarios: share of the frames that never arrive (0 to 0.5); the
     /// pipeline holds a zero command on each and the summary counts them in `held_steps`.
-    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
     dropped_frames: f64,
     /// Pixel mode with --out: keep every Nth frame for the pictures and the animation (default 5).
     #[arg(long, value_name = "N")]

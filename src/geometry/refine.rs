@@ -29,10 +29,12 @@ pub fn inlier_mask(
         .iter()
         .zip(desired)
         .map(|(&c, &d)| match kind {
-            // e²/g ≤ t² without the division; g = 0 (no gradient) is never an inlier.
+            // e²/g ≤ t² without the division; g = 0 (no gradient) is never an inlier, nor a
+            // point so far out (beyond ~1e150 px) that e² and t²·g overflow to inf ≤ inf.
             ModelKind::Fundamental => {
                 let (e, g) = sampson_parts(model, c, d);
-                g > 0.0 && e * e <= t2 * g
+                let tg = t2 * g;
+                g > 0.0 && tg.is_finite() && e * e <= tg
             }
             ModelKind::Homography => transfer_error_sq(model, c, d) <= t2,
         })

@@ -11,7 +11,8 @@ use crate::{Error, Result};
 #[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
 pub struct RansacConfig {
-    /// Inlier threshold in pixels: on the Sampson distance for F, the transfer error for H.
+    /// Inlier threshold in pixels: on the Sampson distance for F, the transfer error for H;
+    /// in (0, 10⁶].
     pub threshold_px: f64,
     /// Probability that the returned model was found from an all-inlier sample, in (0, 1).
     pub confidence: f64,
@@ -105,10 +106,16 @@ impl RansacConfig {
     /// Checks ranges; returns `Error::InvalidConfig` naming the field.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidConfig(m));
-        if !(self.threshold_px.is_finite() && self.threshold_px > 0.0) {
+        // Bounded above so that its multiples (plane tests, LO kernels) and squares stay finite.
+        if !(self.threshold_px > 0.0 && self.threshold_px <= 1e6) {
+            let t = self.threshold_px;
+            let shown = if t.abs() >= 1e6 {
+                format!("{t:e}")
+            } else {
+                format!("{t}")
+            };
             return bad(format!(
-                "threshold_px must be positive, got {}",
-                self.threshold_px
+                "threshold_px must be positive and at most 1e6, got {shown}"
             ));
         }
         if !(self.confidence > 0.0 && self.confidence < 1.0) {

@@ -9,3 +9,4 @@ mod common;
 
 mod cli_frontend;
 mod geometry_cli;
+mod hostile;
