@@ -28,7 +28,7 @@ pub struct SimulateArgs {
     /// Seed of the scene, noise and false matches.
     #[arg(long, default_value_t = 1, allow_negative_numbers = true)]
     seed: u64,
-    /// Gaussian pixel noise (standard deviation, px); default 0.5, or the manipulator
+    /// Gaussian pixel noise (standard deviation, 0 to 20 px); default 0.5, or the manipulator
     /// scenario's own (0.05 px detections for binocular, 0.5 px matches for the search).
     #[arg(long, allow_hyphen_values = true)]
     noise: Option<f64>,
@@ -41,14 +41,14 @@ pub struct SimulateArgs {
     #[arg(long, value_name = "X,Z,HEADING", allow_hyphen_values = true)]
     start: Option<String>,
     /// Scale of the focal length the law is told (1 = calibrated, the default; 0.8 = 20 %
-    /// short): nonholonomic-epipole, landmark-fov and binocular-eye-to-hand.
+    /// short; 0.1 to 10): nonholonomic-epipole, landmark-fov and binocular-eye-to-hand.
     #[arg(long, allow_hyphen_values = true)]
     focal_scale: Option<f64>,
     /// binocular-eye-to-hand: give the law the approximate camera model (focal lengths off
     /// 10 %, each camera's orientation off 3°, baseline off 5 %).
     #[arg(long)]
     approximate_model: bool,
-    /// epipolar-line-search: speed of the object (m/s, ≥ 0; default 0) while the line is
+    /// epipolar-line-search: speed of the object (0 to 10 m/s; default 0) while the line is
     /// being centred.
     #[arg(long, allow_hyphen_values = true)]
     object_speed: Option<f64>,
@@ -173,6 +173,10 @@ fn check_mode_options(args: &SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+/// The largest `--noise`: beyond it the scenarios' set-up (pair geometry, landmark pose) fails
+/// with messages about the geometry instead of the noise.
+const MAX_NOISE_PX: f64 = 20.0;
+
 /// Every scenario option is checked here, before any work: a value out of range is refused,
 /// and so is an option the chosen scenario does not use (rather than ignored).
 fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
@@ -188,8 +192,14 @@ fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
         if ok {
             Ok(())
         } else {
+            // 1e308 shown as typed, not as 309 digits.
+            let shown = if value.abs() >= 1e6 {
+                format!("{value:e}")
+            } else {
+                format!("{value}")
+            };
             Err(Error::InvalidInput(format!(
-                "{option} {value}: expected {expected}"
+                "{option} {shown}: expected {expected}"
             )))
         }
     };
@@ -197,8 +207,8 @@ fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
         range(
             "--noise",
             n,
-            n.is_finite() && n >= 0.0,
-            "a finite number of pixels ≥ 0",
+            (0.0..=MAX_NOISE_PX).contains(&n),
+            "a number of pixels in [0, 20]",
         )?;
     }
     if let Some(f) = args.outliers {
@@ -213,16 +223,16 @@ fn check_scenario_options(args: &SimulateArgs) -> Result<()> {
         range(
             "--focal-scale",
             k,
-            k.is_finite() && k > 0.0,
-            "a finite factor > 0",
+            (0.1..=10.0).contains(&k),
+            "a factor in [0.1, 10]",
         )?;
     }
     if let Some(v) = args.object_speed {
         range(
             "--object-speed",
             v,
-            v.is_finite() && v >= 0.0,
-            "a finite speed ≥ 0 (m/s)",
+            (0.0..=10.0).contains(&v),
+            "a speed in [0, 10] m/s",
         )?;
     }
     if args.picture_every == Some(0) {

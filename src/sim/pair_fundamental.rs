@@ -22,9 +22,20 @@ pub fn estimate(
     };
     let two_view = estimate_fundamental(first, second, &config)?;
     if two_view.degeneracy != Degeneracy::None {
+        // Only a rotation between the cameras means a zero baseline; too few points within the
+        // threshold means the detections are too noisy for it.
+        let hint = match two_view.degeneracy {
+            Degeneracy::TooFewMatches => format!(
+                "only {} of {} scene points agree within {} px: is the detection noise too large?",
+                two_view.num_inliers,
+                first.len(),
+                config.threshold_px
+            ),
+            Degeneracy::PlanarScene => "the scene points are (nearly) on one plane".into(),
+            _ => "is the baseline zero?".into(),
+        };
         return Err(Error::Degenerate(format!(
-            "the camera pair's epipolar geometry is not determined by the scene points ({}): \
-             is the baseline zero?",
+            "the camera pair's epipolar geometry is not determined by the scene points ({}): {hint}",
             two_view.degeneracy.as_str()
         )));
     }

@@ -1028,6 +1028,43 @@ fn estimate_ok(model: &'static str, min_inliers: u64) -> Check {
     })
 }
 
+/// A `simulate --json` summary of `scenario`: finite errors, and `converged` as expected (a
+/// mobile scenario's converged run ends within its tolerance, and says why it stopped).
+fn sim_ok(scenario: &'static str, converged: Option<bool>) -> Check {
+    Arc::new(move |run: &Run| {
+        let v = run.json()?;
+        if v["scenario"] != scenario {
+            return Err(format!("summary of {}", v["scenario"]));
+        }
+        let c = v["converged"]
+            .as_bool()
+            .ok_or("converged is not a boolean")?;
+        if converged.is_some_and(|want| want != c) {
+            return Err(format!("converged {c}, expected {converged:?}"));
+        }
+        if v.get("final_position_error_m").is_some() {
+            let e = num(&v["final_position_error_m"], "final_position_error_m")?;
+            let tol = v
+                .get("position_tolerance_m")
+                .or(v.get("tolerance_m"))
+                .ok_or("no tolerance")?;
+            let tol = num(tol, "tolerance")?;
+            if c && e > tol {
+                return Err(format!("converged with an error of {e} m over {tol} m"));
+            }
+        } else {
+            num(&v["depth_error_m"], "depth_error_m")?;
+        }
+        if v.get("stop_reason").is_some() && v["stop_reason"].as_str().is_none_or(str::is_empty) {
+            return Err("no stop reason".into());
+        }
+        if v["steps"].as_u64().is_none_or(|n| n == 0) {
+            return Err(format!("steps {}", v["steps"]));
+        }
+        Ok(())
+    })
+}
+
 fn ok_text(needles: &'static [&'static str]) -> Check {
     Arc::new(move |run: &Run| {
         let text = run.stdout_text();
@@ -2898,6 +2935,128 @@ fn option_cases(cases: &mut Vec<Case>) {
             fail(1, &[needle]),
         ));
     }
+    // Finite values past the documented ranges: refused naming the range (before, 1e308 failed
+    // later with "fx=inf" or "picked pixel (-inf, -inf)", and 30 px of noise with "is the
+    // baseline zero?").
+    for s in SCENARIO_NAMES {
+        for v in ["21", "1e308"] {
+            cases.push(Case::new(
+                fam,
+                format!("simulate {s} --noise {v}"),
+                sim(s, &["--noise", v]),
+                fail(1, &["--noise", v, "[0, 20]"]),
+            ));
+        }
+        if !matches!(s, "auto-epipolar" | "epipolar-line-search") {
+            for v in ["0.09", "11", "1e308"] {
+                cases.push(Case::new(
+                    fam,
+                    format!("simulate {s} --focal-scale {v}"),
+                    sim(s, &["--focal-scale", v]),
+                    fail(1, &["--focal-scale", v, "[0.1, 10]"]),
+                ));
+            }
+        }
+    }
+    for v in ["11", "1e308"] {
+        cases.push(Case::new(
+            fam,
+            format!("simulate epipolar-line-search --object-speed {v}"),
+            sim("epipolar-line-search", &["--object-speed", v]),
+            fail(1, &["--object-speed", v, "[0, 10]"]),
+        ));
+    }
+    cases.push(Case::new(
+        fam,
+        "simulate binocular-eye-to-hand --noise 15 (too noisy for the pair's F)",
+        sim("binocular-eye-to-hand", &["--noise", "15"]),
+        fail(1, &["detection noise too large"]),
+    ));
+    // Valid runs, extremes included: a summary with finite errors that agrees with `converged`.
+    for (name, scenario, more, converged) in [
+        ("defaults", "nonholonomic-epipole", vec![], Some(true)),
+        ("defaults", "auto-epipolar", vec![], Some(true)),
+        ("defaults", "landmark-fov", vec![], Some(true)),
+        ("defaults", "binocular-eye-to-hand", vec![], Some(true)),
+        ("defaults", "epipolar-line-search", vec![], Some(true)),
+        (
+            "--seed 18446744073709551615",
+            "nonholonomic-epipole",
+            vec!["--seed", "18446744073709551615"],
+            Some(true),
+        ),
+        (
+            "--start at the goal",
+            "auto-epipolar",
+            vec!["--start", "0,0,0"],
+            Some(true),
+        ),
+        (
+            "--start heading 720°",
+            "landmark-fov",
+            vec!["--start", "0,0,720"],
+            Some(true),
+        ),
+        (
+            "--outliers 0.999999",
+            "auto-epipolar",
+            vec!["--outliers", "0.999999"],
+            Some(false),
+        ),
+        (
+            "--noise 20",
+            "landmark-fov",
+            vec!["--noise", "20"],
+            Some(false),
+        ),
+        (
+            "--noise 20",
+            "epipolar-line-search",
+            vec!["--noise", "20"],
+            None,
+        ),
+        (
+            "--noise 0",
+            "binocular-eye-to-hand",
+            vec!["--noise", "0"],
+            Some(true),
+        ),
+        (
+            "--focal-scale 10",
+            "landmark-fov",
+            vec!["--focal-scale", "10"],
+            Some(false),
+        ),
+        (
+            "--focal-scale 0.1",
+            "binocular-eye-to-hand",
+            vec!["--focal-scale", "0.1"],
+            None,
+        ),
+        (
+            "--object-speed 10",
+            "epipolar-line-search",
+            vec!["--object-speed", "10"],
+            Some(false),
+        ),
+    ] {
+        cases.push(Case::new(
+            fam,
+            format!("simulate {scenario} {name}"),
+            sim(scenario, &more),
+            Expect::Ok(sim_ok(scenario, converged)),
+        ));
+    }
+    cases.push(Case::new(
+        fam,
+        "simulate auto-epipolar (text)",
+        args(&["simulate", "auto-epipolar"]),
+        Expect::Ok(ok_text(&[
+            "scenario:        auto-epipolar",
+            "converged:       true",
+            "stop:",
+        ])),
+    ));
     cases.push(Case::new(
         fam,
         "simulate --sensing sonar",

@@ -220,7 +220,7 @@ fn simulate_options_are_validated_or_refused_for_each_scenario() {
         ),
         (
             &["binocular-eye-to-hand", "--focal-scale", "0"],
-            &["--focal-scale", "> 0"],
+            &["--focal-scale", "[0.1, 10]"],
         ),
         (
             &["nonholonomic-epipole", "--focal-scale", "-1"],
