@@ -3047,6 +3047,37 @@ fn option_cases(cases: &mut Vec<Case>) {
             Expect::Ok(sim_ok(scenario, converged)),
         ));
     }
+    // Pixel mode at 16×16 (the smallest size): no features, so the loop stops and says why,
+    // or the set-up refuses the run naming what the goal frame lacks.
+    for (scenario, outcome) in [
+        ("auto-epipolar", Ok("too few correspondences")),
+        ("nonholonomic-epipole", Ok("too few correspondences")),
+        ("epipolar-line-search", Ok("")),
+        ("landmark-fov", Err("the goal frame shows")),
+        ("binocular-eye-to-hand", Err("0 front-end matches")),
+    ] {
+        let a = sim(scenario, &["--sensing", "pixels", "--size", "16x16"]);
+        let expect = match outcome {
+            Ok(stop) => {
+                let check = sim_ok(scenario, Some(false));
+                Expect::Ok(Arc::new(move |run: &Run| {
+                    check(run)?;
+                    let v = run.json()?;
+                    if !stop.is_empty() && !v["stop_reason"].as_str().unwrap_or("").contains(stop) {
+                        return Err(format!("stop reason {}", v["stop_reason"]));
+                    }
+                    Ok(())
+                }))
+            }
+            Err(needle) => fail(1, &[needle]),
+        };
+        cases.push(Case::new(
+            fam,
+            format!("simulate {scenario} --sensing pixels --size 16x16"),
+            a,
+            expect,
+        ));
+    }
     cases.push(Case::new(
         fam,
         "simulate auto-epipolar (text)",
