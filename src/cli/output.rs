@@ -26,8 +26,9 @@ impl Output {
 
     /// Writes everything to standard output and flushes it.
     pub fn write_to_stdout(&self) -> std::io::Result<()> {
-        // std's `Stdout` takes EBADF (descriptor 1 closed, or open read-only) for success and
-        // drops the text; a duplicate of the descriptor reports it like any other write error.
+        // std's `Stdout` takes EBADF (descriptor 1 open read-only) for success and drops the
+        // text; a duplicate of the descriptor reports it like any other write error. (A
+        // descriptor 1 closed at start is /dev/null: Rust's runtime opens it before `main`.)
         #[cfg(unix)]
         let mut stdout = {
             use std::os::fd::AsFd;

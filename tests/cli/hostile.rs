@@ -66,6 +66,8 @@ enum Sink {
     Full,
     /// A file opened read-only: every write is EBADF.
     ReadOnly,
+    /// No descriptor 1 at all (a shell's `>&-`): the process is started through `sh`.
+    NoDescriptor,
 }
 
 #[derive(Clone)]
@@ -195,7 +197,17 @@ impl Case {
 }
 
 fn spawn(inv: &Inv) -> std::io::Result<std::process::Child> {
-    let mut cmd = Command::new(env!("CARGO_BIN_EXE_episervo"));
+    let mut cmd = if inv.stdout == Sink::NoDescriptor {
+        let mut sh = Command::new("sh");
+        sh.args([
+            "-c",
+            "exec \"$0\" \"$@\" >&-",
+            env!("CARGO_BIN_EXE_episervo"),
+        ]);
+        sh
+    } else {
+        Command::new(env!("CARGO_BIN_EXE_episervo"))
+    };
     cmd.args(&inv.args).stdin(Stdio::null());
     for (k, v) in &inv.env {
         match v {
@@ -207,7 +219,7 @@ fn spawn(inv: &Inv) -> std::io::Result<std::process::Child> {
         cmd.current_dir(dir);
     }
     match inv.stdout {
-        Sink::Pipe => {
+        Sink::Pipe | Sink::NoDescriptor => {
             cmd.stdout(Stdio::piped());
         }
         Sink::Closed => {
@@ -3801,6 +3813,43 @@ fn output_cases(cases: &mut Vec<Case>) {
             .stdout(Sink::ReadOnly),
         );
     }
+    // No descriptor 1 (`>&-`): Rust's runtime opens /dev/null there before `main`, so the run
+    // succeeds with its output discarded, and no file opened meanwhile (the overlay) takes
+    // descriptor 1 and receives the text.
+    let lost = own_dir("no-fd1").join("overlay.png");
+    let l2 = lost.clone();
+    cases.push(
+        Case::new(
+            fam,
+            "no stdout descriptor (>&-): match --overlay",
+            with(
+                vec![
+                    os("match"),
+                    p(cur),
+                    p(des),
+                    os("--backend"),
+                    os("cpu"),
+                    os("--overlay"),
+                ],
+                &[&lost.to_string_lossy()],
+            ),
+            Expect::Ok(Arc::new(|run: &Run| {
+                if run.stdout.is_empty() {
+                    Ok(())
+                } else {
+                    Err("output reached the pipe behind a closed descriptor".into())
+                }
+            })),
+        )
+        .stdout(Sink::NoDescriptor)
+        .after(move |_| {
+            let img = image::open(&l2).map_err(|e| format!("overlay: {e}"))?;
+            if img.width() != 2 * W {
+                return Err(format!("overlay {} wide", img.width()));
+            }
+            Ok(())
+        }),
+    );
     let mut both = Case::new(
         fam,
         "closed stdout and stderr: a failing fit",
