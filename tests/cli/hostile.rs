@@ -3424,6 +3424,29 @@ fn environment_cases(cases: &mut Vec<Case>) {
         )
         .env("RUST_BACKTRACE", Some("full")),
     );
+    // An installed binary run far from the source tree still has its built-in pair.
+    let mut case = Case::new(
+        fam,
+        "run from / without images: the built-in pair",
+        args(&[
+            "match",
+            "--backend",
+            "cpu",
+            "--json",
+            "--max-features",
+            "500",
+        ]),
+        Expect::Ok(Arc::new(|run: &Run| {
+            let v = run.json()?;
+            check_match_json(&v, (741, 500), (741, 500), false, Some(Count::AtLeast(100)))?;
+            if v["current"] != "built-in motorcycle_left.png" {
+                return Err(format!("current is {}", v["current"]));
+            }
+            Ok(())
+        })),
+    );
+    case.procs[0].cwd = Some(PathBuf::from("/"));
+    cases.push(case);
     // Relative paths from another working directory.
     let mut case = Case::new(
         fam,
@@ -3733,6 +3756,48 @@ fn output_cases(cases: &mut Vec<Case>) {
                 return Err("the folder was replaced".into());
             }
             no_leftovers(&b2)
+        }),
+    );
+    // A run that fails after --out was prepared leaves the folder as the last good run left it.
+    let failed = file("run-failed");
+    let (f1, f2) = (failed.clone(), failed.clone());
+    let before: Arc<Mutex<Vec<u8>>> = Arc::new(Mutex::new(Vec::new()));
+    let (b1, b2) = (before.clone(), before.clone());
+    cases.push(
+        Case::new(
+            fam,
+            "--out of a run that fails after it started",
+            vec![
+                os("simulate"),
+                os("binocular-eye-to-hand"),
+                os("--sensing"),
+                os("pixels"),
+                os("--size"),
+                os("16x16"),
+                os("--out"),
+                p(&failed),
+            ],
+            fail(1, &["0 front-end matches"]),
+        )
+        .setup(move || {
+            let out = Command::new(env!("CARGO_BIN_EXE_episervo"))
+                .args(["simulate", QUICK, "--out"])
+                .arg(&f1)
+                .output()
+                .map_err(|e| e.to_string())?;
+            if !out.status.success() {
+                return Err(String::from_utf8_lossy(&out.stderr).into_owned());
+            }
+            *b1.lock().unwrap() =
+                std::fs::read(f1.join("summary.json")).map_err(|e| e.to_string())?;
+            Ok(())
+        })
+        .after(move |_| {
+            let now = std::fs::read(f2.join("summary.json")).map_err(|e| e.to_string())?;
+            if now != *b2.lock().unwrap() {
+                return Err("the failed run changed summary.json".into());
+            }
+            out_dir_ok(&f2, Some(QUICK))
         }),
     );
     // A manifest that points outside the folder is not believed.
