@@ -200,6 +200,9 @@ impl OutputDir {
     /// previous run's manifest that this run did not write, and writes the new manifest.
     /// Returns the relative paths written.
     pub fn commit(mut self) -> Result<Vec<PathBuf>> {
+        // Runs committing into one DIR at once take turns (a lock on DIR), so that DIR ends with
+        // one run's files and its manifest, never the files of one and the manifest of another.
+        let _turn = lock_dir(&self.dir)?;
         let mut written = Vec::new();
         collect_files(&self.staging, Path::new(""), &mut written)
             .map_err(|e| write_error(&self.dir, e))?;
@@ -234,6 +237,19 @@ impl OutputDir {
         let _ = std::fs::remove_dir_all(&self.staging);
         Ok(written)
     }
+}
+
+/// An exclusive lock on a folder, held until the returned handle is dropped.
+#[cfg(unix)]
+fn lock_dir(dir: &Path) -> Result<std::fs::File> {
+    let handle = std::fs::File::open(dir).map_err(|e| write_error(dir, e))?;
+    handle.lock().map_err(|e| write_error(dir, e))?;
+    Ok(handle)
+}
+
+#[cfg(not(unix))]
+fn lock_dir(_dir: &Path) -> Result<()> {
+    Ok(())
 }
 
 impl Drop for OutputDir {

@@ -3981,14 +3981,34 @@ fn concurrency_cases(cases: &mut Vec<Case>) {
     let m2 = mixed.clone();
     let mut case = Case::new(
         fam,
-        "2 + 2 runs of two scenarios into one --out",
+        "3 + 3 runs of two scenarios into one --out",
         vec![os("simulate"), os(QUICK), os("--out"), p(&mixed)],
         nothing(),
     )
-    .times(4);
-    case.procs[1].args[1] = os("binocular-eye-to-hand");
-    case.procs[3].args[1] = os("binocular-eye-to-hand");
-    cases.push(case.after(move |_| out_dir_ok(&m2, None)));
+    .times(6);
+    for k in [1, 3, 5] {
+        case.procs[k].args[1] = os("binocular-eye-to-hand");
+    }
+    // The folder ends as one run left it: the manifest lists exactly that scenario's files.
+    cases.push(case.after(move |_| {
+        out_dir_ok(&m2, None)?;
+        let summary: Value =
+            serde_json::from_slice(&std::fs::read(m2.join("summary.json")).unwrap()).unwrap();
+        let manifest = std::fs::read_to_string(m2.join(".episervo-outputs")).unwrap();
+        let binocular = summary["scenario"] == "binocular-eye-to-hand";
+        for (file, of_binocular) in [
+            ("trajectory_side.png", true),
+            ("depth_posterior.png", false),
+        ] {
+            if manifest.lines().any(|l| l == file) != (binocular == of_binocular) {
+                return Err(format!(
+                    "summary of {} with a manifest of the other run: {manifest:?}",
+                    summary["scenario"]
+                ));
+            }
+        }
+        Ok(())
+    }));
     let d2 = own_dir("conc-overlay");
     let over = d2.join("overlay.png");
     let ov2 = over.clone();
