@@ -130,6 +130,8 @@ struct Case {
     expect: Expect,
     setup: Option<Setup>,
     after: Option<After>,
+    /// Text that must not appear on any run's standard error.
+    forbid: Vec<&'static str>,
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -167,7 +169,12 @@ impl Case {
             expect,
             setup: None,
             after: None,
+            forbid: Vec::new(),
         }
+    }
+    fn forbid(mut self, text: &'static str) -> Self {
+        self.forbid.push(text);
+        self
     }
     fn env(mut self, key: &str, value: Option<&str>) -> Self {
         for p in &mut self.procs {
@@ -359,6 +366,15 @@ fn judge(case: &Case, runs: &[Run]) -> (Verdict, String) {
         }
     }
     for (i, run) in runs.iter().enumerate() {
+        if let Some(text) = case.forbid.iter().find(|t| contains_ci(&run.stderr, t)) {
+            return (
+                Verdict::Wrong,
+                format!(
+                    "process {i}: stderr says {text:?}: {}",
+                    truncate(&run.stderr, 300)
+                ),
+            );
+        }
         let result = match &case.expect {
             Expect::Ok(check) => {
                 if run.code == Some(0) {
@@ -3213,15 +3229,15 @@ fn environment_cases(cases: &mut Vec<Case>) {
         ("WGPU_BACKEND", "dx12"),
     ] {
         for (name, a) in &gpu_commands {
-            let mut case = Case::new(
+            // Named with its value, and never the "install the software driver" hint.
+            let case = Case::new(
                 fam,
                 format!("{var}={value}: {name}"),
                 a.clone(),
                 fail(1, &[var, value]),
             )
-            .env(var, Some(value));
-            let base = case.expect.clone();
-            case.expect = base;
+            .env(var, Some(value))
+            .forbid("install");
             cases.push(case);
         }
     }
