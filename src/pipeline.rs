@@ -620,7 +620,11 @@ mod tests {
             .filter(|&i| a[i].desired != original[i].desired)
             .collect();
         // 10 % of 2000: 200, binomial σ ≈ 13.
-        assert!((150..=250).contains(&changed.len()), "{} re-paired", changed.len());
+        assert!(
+            (150..=250).contains(&changed.len()),
+            "{} re-paired",
+            changed.len()
+        );
         for &i in &changed {
             // Re-paired with another match's goal pixel, never an invented one.
             assert!(original.iter().any(|m| m.desired == a[i].desired));

@@ -2798,12 +2798,23 @@ fn option_cases(cases: &mut Vec<Case>) {
             sim(s, &["--sensing", "pixels", "--noise", "1"]),
             fail(1, &["--noise", "--image-noise"]),
         ));
-        cases.push(Case::new(
-            fam,
-            format!("simulate {s} --sensing pixels --outliers 0.1"),
-            sim(s, &["--sensing", "pixels", "--outliers", "0.1"]),
-            fail(1, &["--outliers"]),
-        ));
+        // Pixel mode injects false matches where the front end matches (the mobile scenarios'
+        // textured scenes); the LED landmark, the binocular markers and the search refuse.
+        if matches!(s, "auto-epipolar" | "nonholonomic-epipole") {
+            cases.push(Case::new(
+                fam,
+                format!("simulate {s} --sensing pixels --outliers 1.5"),
+                sim(s, &["--sensing", "pixels", "--outliers", "1.5"]),
+                fail(1, &["--outliers"]),
+            ));
+        } else {
+            cases.push(Case::new(
+                fam,
+                format!("simulate {s} --sensing pixels --outliers 0.1"),
+                sim(s, &["--sensing", "pixels", "--outliers", "0.1"]),
+                fail(1, &["--outliers"]),
+            ));
+        }
         // Pixel-mode values out of range.
         for (opt, v, needle) in [
             ("--size", "0x0", "size"),
