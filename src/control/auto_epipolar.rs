@@ -197,6 +197,8 @@ pub struct AutoEpipolar {
 
 /// Phase 4 stops after this many steps even if the fit has not settled (safety bound).
 const REFINE_MAX_STEPS: u32 = 150;
+/// Phase 1 also ends when the median of this many recent raw yaws is within the tolerance.
+const ROTATION_SETTLE_WINDOW: usize = 50;
 /// How far (px) a goal pixel may move between frames and still name the same goal feature.
 const PARALLAX_KEY_TOLERANCE_PX: f64 = 0.5;
 
@@ -329,6 +331,7 @@ impl Controller for AutoEpipolar {
                     // them back toward the image centre.
                     let offset = centroid_c.map_or(0.0, |c| c[0] - nominal_centre[0]);
                     command.lateral_mps = g.keep_in_view_speed_mps * offset.signum();
+                    self.recent.clear();
                     self.phase = Phase::Rotate {
                         settled: 0,
                         keeping_in_view: true,
@@ -344,7 +347,20 @@ impl Controller for AutoEpipolar {
                         settled,
                         keeping_in_view: false,
                     };
-                    if settled >= 8 {
+                    // Noisy frames (image noise, a motion close to the optical axis, where yaw
+                    // and a sideways translation look alike) may keep the filtered yaw from
+                    // staying inside the tolerance for several steps in a row although it
+                    // hovers round zero: then the median of the recent raw yaws decides. The
+                    // rotation left is corrected again in phases 2 and 4.
+                    self.recent.push(raw_yaw);
+                    if self.recent.len() > ROTATION_SETTLE_WINDOW {
+                        self.recent.remove(0);
+                    }
+                    let settled_on_average = self.recent.len() == ROTATION_SETTLE_WINDOW && {
+                        let mut window = self.recent.clone();
+                        super::measure::median(&mut window).abs() < g.rotation_tolerance_rad
+                    };
+                    if settled >= 8 || settled_on_average {
                         self.next_phase(Phase::Depth { settled: 0 });
                         command = Command::ZERO;
                     }

@@ -72,6 +72,30 @@ fn auto_epipolar_converges_from_pixels_at_the_papers_start() {
     assert!(run.summary.mean_inliers.unwrap() >= 50.0);
 }
 
+/// Issue 11: 10 % of the front end's matches re-paired before the estimator, with image and
+/// actuation noise. Seed 8 is the run whose noisy yaw never stayed inside the tolerance for
+/// eight steps in a row before phase 1 could also settle on the median of recent yaws.
+#[test]
+fn auto_epipolar_survives_injected_false_matches_in_pixel_mode() {
+    let run = run(
+        "auto-epipolar",
+        ScenarioOptions {
+            seed: 8,
+            outlier_fraction: 0.1,
+            ..ScenarioOptions::default()
+        },
+        PixelOptions {
+            image_noise_grey: 2.0,
+            actuation: ActuationNoise {
+                relative_sigma: 0.02,
+            },
+            ..PixelOptions::default()
+        },
+    );
+    assert_converged(&run);
+    assert_eq!(run.summary.outlier_fraction, 0.1);
+}
+
 #[test]
 fn nonholonomic_epipole_converges_from_pixels_at_the_default_start() {
     let run = run(
@@ -123,15 +147,17 @@ fn pixel_mode_refuses_what_does_not_apply_and_bad_options() {
         println!("{name}: {err}");
         err.to_string()
     };
+    // Injected false matches apply where the front end matches; the LED landmark's markers
+    // are identified, so there they are refused.
     let msg = refused(
-        "auto-epipolar",
+        "landmark-fov",
         ScenarioOptions {
             outlier_fraction: 0.1,
             ..ScenarioOptions::default()
         },
         PixelOptions::default(),
     );
-    assert!(msg.contains("outliers"));
+    assert!(msg.contains("outliers") && msg.contains("LED"));
     for pixel in [
         PixelOptions {
             width: 8,
