@@ -14,6 +14,7 @@
 //!
 //! `cargo test --test cli hostile:: -- --nocapture` prints the totals by family.
 
+use episervo::geometry::rng::SplitMix64;
 use std::ffi::{OsStr, OsString};
 use std::io::{Read, Write};
 use std::os::unix::ffi::OsStrExt;
@@ -467,22 +468,21 @@ fn write(name: &str, bytes: &[u8]) -> PathBuf {
     path
 }
 
-/// A small deterministic generator (splitmix64).
-struct Rng(u64);
+/// Seeded draws (the library's SplitMix64), so the generated cases are the same on every run.
+struct Rng(SplitMix64);
 
 impl Rng {
+    fn new(seed: u64) -> Self {
+        Self(SplitMix64::new(seed))
+    }
     fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        self.0.next_u64()
     }
     fn below(&mut self, n: u64) -> u64 {
         self.next() % n.max(1)
     }
     fn unit(&mut self) -> f64 {
-        (self.next() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.next_f64()
     }
 }
 
@@ -495,7 +495,7 @@ const SHIFT: (f64, f64) = (-6.0, -4.0);
 
 /// A textured scene larger than the frames: random rectangles and discs of random grey.
 fn texture(width: u32, height: u32, seed: u64) -> GrayImage {
-    let mut rng = Rng(seed);
+    let mut rng = Rng::new(seed);
     let mut img = GrayImage::from_pixel(width, height, Luma([128]));
     for _ in 0..260 {
         let grey = rng.below(256) as u8;
@@ -1576,7 +1576,7 @@ fn image_cases(cases: &mut Vec<Case>) {
     }
 
     // Seeded damage: truncations and bit flips of each format.
-    let mut rng = Rng(0x1117);
+    let mut rng = Rng::new(0x1117);
     let formats: [(&str, &Vec<u8>); 3] = [("png", &i.png), ("jpg", &i.jpg), ("gif", &i.gif)];
     for (ext, bytes) in formats {
         for k in 0..16 {
@@ -2126,7 +2126,7 @@ fn json_cases(cases: &mut Vec<Case>) {
     ));
 
     // Seeded random scenes (motion, size, false matches): the fit agrees with the truth.
-    let mut rng = Rng(0xF17);
+    let mut rng = Rng::new(0xF17);
     for k in 0..16 {
         let motion = rng.below(4) as usize;
         let n = 30 + rng.below(400) as usize;

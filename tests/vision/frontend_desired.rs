@@ -3,6 +3,7 @@
 //! (`match_current_encoded`) gives exactly the CPU backend's answer; misuse is a typed error.
 
 use crate::common;
+use episervo::geometry::rng::SplitMix64;
 
 use std::sync::Arc;
 
@@ -14,26 +15,18 @@ use episervo::vision::FrontendConfig;
 use episervo::Error;
 use image::GrayImage;
 
-/// A small seeded generator (SplitMix64), so the variants are the same on every run.
-struct SplitMix(u64);
+/// Seeded draws (the library's SplitMix64), so every test image is reproducible.
+struct SplitMix(SplitMix64);
 
 impl SplitMix {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
     fn below(&mut self, n: u32) -> u32 {
-        (self.next() % n as u64) as u32
+        (self.0.next_u64() % n as u64) as u32
     }
 }
 
 /// `src` cropped at a seeded offset to `w`×`h`, with seeded ±`noise` grey levels added.
 fn seeded_crop(src: &GrayImage, seed: u64, w: u32, h: u32, noise: u8) -> GrayImage {
-    let mut rng = SplitMix(seed);
+    let mut rng = SplitMix(SplitMix64::new(seed));
     let (x0, y0) = (
         rng.below(src.width() - w + 1),
         rng.below(src.height() - h + 1),

@@ -2,6 +2,7 @@
 //! bit for bit; the CPU reference is checked against hand-computable cases.
 
 use crate::common;
+use episervo::geometry::rng::SplitMix64;
 
 use episervo::gpu;
 use episervo::vision::corners::{
@@ -14,25 +15,18 @@ use episervo::vision::select::{
 };
 use episervo::vision::{FrontendConfig, Keypoint, PyramidLayout};
 
-/// SplitMix64: a seeded generator so every test image is reproducible.
-struct Rng(u64);
+/// Seeded draws (the library's SplitMix64), so every test image is reproducible.
+struct Rng(SplitMix64);
 
 impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
     fn below(&mut self, n: u32) -> u32 {
-        (self.next() % n as u64) as u32
+        (self.0.next_u64() % n as u64) as u32
     }
 }
 
 /// Random axis-aligned rectangles of random grey on a grey background: plenty of corners.
 fn rectangles(width: u32, height: u32, seed: u64) -> Vec<u8> {
-    let mut rng = Rng(seed);
+    let mut rng = Rng(SplitMix64::new(seed));
     let mut image = vec![rng.below(256) as u8; (width * height) as usize];
     let count = 20 + (width * height) / 400;
     for _ in 0..count {
@@ -50,7 +44,7 @@ fn rectangles(width: u32, height: u32, seed: u64) -> Vec<u8> {
 
 /// White noise blurred by a 5×5 box: a texture with blob-like corners at every scale.
 fn blurred_noise(width: u32, height: u32, seed: u64) -> Vec<u8> {
-    let mut rng = Rng(seed);
+    let mut rng = Rng(SplitMix64::new(seed));
     let noise: Vec<u32> = (0..width * height).map(|_| rng.below(256)).collect();
     let (w, h) = (width as i64, height as i64);
     let mut image = vec![0u8; (width * height) as usize];
