@@ -260,9 +260,21 @@ fn simulate_options_are_validated_or_refused_for_each_scenario() {
             ],
             &["--out"],
         ),
+        // Pixel mode injects false matches where the front end matches; the LED landmark's
+        // markers are identified, not matched.
         (
-            &["auto-epipolar", "--sensing", "pixels", "--outliers", "0.1"],
-            &["--outliers"],
+            &["landmark-fov", "--sensing", "pixels", "--outliers", "0.1"],
+            &["--outliers", "LED"],
+        ),
+        (
+            &[
+                "epipolar-line-search",
+                "--sensing",
+                "pixels",
+                "--outliers",
+                "0.1",
+            ],
+            &["--outliers", "does not apply"],
         ),
         (
             &[
