@@ -96,15 +96,6 @@ fn parse_model(name: &str) -> PyResult<ModelKind> {
     }
 }
 
-/// The settings `episervo fit` and `episervo estimate` use: defaults but for these three.
-fn ransac_config(threshold_px: f64, confidence: f64, seed: u64) -> RansacConfig {
-    let mut config = RansacConfig::default();
-    config.threshold_px = threshold_px;
-    config.confidence = confidence;
-    config.seed = seed;
-    config
-}
-
 fn frontend_config(max_features: Option<u32>) -> FrontendConfig {
     let mut config = FrontendConfig::default();
     if let Some(n) = max_features {
@@ -288,7 +279,7 @@ fn estimate<'py>(
     let current = points(current, "current")?;
     let desired = points(desired, "desired")?;
     let kind = parse_model(model)?;
-    let config = ransac_config(threshold, confidence, seed);
+    let config = RansacConfig::with_threshold(threshold, confidence, seed);
     let fit = py
         .detach(|| estimate_two_view(kind, &current, &desired, &config, &mut CpuScorer::new()))
         .map_err(py_err)?;
@@ -316,7 +307,7 @@ fn estimate_images<'py>(
     let desired = gray_image(desired, "desired")?;
     let kind = parse_model(model)?;
     let backend = parse_backend(backend)?;
-    let config = ransac_config(threshold, confidence, seed);
+    let config = RansacConfig::with_threshold(threshold, confidence, seed);
     let frontend = frontend_config(max_features);
     let (matched, fit) = py
         .detach(|| -> episervo::Result<_> {

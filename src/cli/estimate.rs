@@ -12,7 +12,9 @@ use episervo::geometry::calibration::read_calibration;
 use episervo::geometry::distances::{epipolar_line_current, epipolar_line_desired};
 use episervo::geometry::essential::estimate_essential;
 use episervo::geometry::report::{essential_json, essential_text, two_view_json, two_view_text};
-use episervo::geometry::{estimate, CalibratedCamera, CpuScorer, HypothesisScorer, ModelKind};
+use episervo::geometry::{
+    estimate, CalibratedCamera, CpuScorer, HypothesisScorer, ModelKind, RansacConfig,
+};
 use episervo::gpu::GpuContext;
 use episervo::overlay::{palette, SideBySide};
 use episervo::vision::frontend::{Backend, Frontend};
@@ -20,7 +22,6 @@ use episervo::vision::scorer_gpu::GpuScorer;
 use episervo::vision::FrontendConfig;
 use episervo::{Error, Result};
 
-use super::fit::ransac_config;
 use super::frames::load_pair;
 use super::matching::reserve_overlay;
 use super::output::Output;
@@ -115,7 +116,7 @@ fn cameras(
 
 pub fn run(args: EstimateArgs, out: &mut Output) -> Result<()> {
     // The RANSAC options are checked before the images are read and matched.
-    let ransac = ransac_config(args.threshold, args.confidence, args.seed);
+    let ransac = RansacConfig::with_threshold(args.threshold, args.confidence, args.seed);
     ransac.validate()?;
     let (current_frame, desired_frame) = load_pair(args.current.clone(), args.desired.clone())?;
     let cams = cameras(

@@ -65,18 +65,9 @@ fn read_correspondence_file(path: &Path) -> Result<CorrespondenceFile> {
     })
 }
 
-/// RANSAC settings from the options `fit` and `estimate` share; the rest stay at defaults.
-pub fn ransac_config(threshold_px: f64, confidence: f64, seed: u64) -> RansacConfig {
-    let mut config = RansacConfig::default();
-    config.threshold_px = threshold_px;
-    config.confidence = confidence;
-    config.seed = seed;
-    config
-}
-
 pub fn run(args: FitArgs, out: &mut Output) -> Result<()> {
     let data = read_correspondence_file(&args.correspondences)?;
-    let config = ransac_config(args.threshold, args.confidence, args.seed);
+    let config = RansacConfig::with_threshold(args.threshold, args.confidence, args.seed);
     let kind = ModelKind::from(args.model);
     let mut fit = estimate(
         kind,

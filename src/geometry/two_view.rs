@@ -105,6 +105,18 @@ impl Default for RansacConfig {
 }
 
 impl RansacConfig {
+    /// The defaults with the three settings a user most often sets: the inlier threshold (px),
+    /// the confidence and the seed. What `episervo fit` and `estimate` and the Python bindings
+    /// run with.
+    pub fn with_threshold(threshold_px: f64, confidence: f64, seed: u64) -> Self {
+        Self {
+            threshold_px,
+            confidence,
+            seed,
+            ..Self::default()
+        }
+    }
+
     /// Checks ranges; returns `Error::InvalidConfig` naming the field.
     pub fn validate(&self) -> Result<()> {
         let bad = |m: String| Err(Error::InvalidConfig(m));
