@@ -240,6 +240,17 @@ impl AutoEpipolar {
         hi - lo > 0.2 * super::measure::median(&mut rhos).abs()
     }
 
+    /// Adds `value` to the recent values of this phase (the last `len` kept) and returns their
+    /// median.
+    fn recent_median(&mut self, value: f64, len: usize) -> f64 {
+        self.recent.push(value);
+        if self.recent.len() > len {
+            self.recent.remove(0);
+        }
+        let mut window = self.recent.clone();
+        super::measure::median(&mut window)
+    }
+
     fn filter(&mut self, raw: f64) -> f64 {
         let value = match self.filtered {
             Some(prev) => prev + self.gains.filter * (raw - prev),
@@ -352,14 +363,9 @@ impl Controller for AutoEpipolar {
                     // staying inside the tolerance for several steps in a row although it
                     // hovers round zero: then the median of the recent raw yaws decides. The
                     // rotation left is corrected again in phases 2 and 4.
-                    self.recent.push(raw_yaw);
-                    if self.recent.len() > ROTATION_SETTLE_WINDOW {
-                        self.recent.remove(0);
-                    }
-                    let settled_on_average = self.recent.len() == ROTATION_SETTLE_WINDOW && {
-                        let mut window = self.recent.clone();
-                        super::measure::median(&mut window).abs() < g.rotation_tolerance_rad
-                    };
+                    let median = self.recent_median(raw_yaw, ROTATION_SETTLE_WINDOW);
+                    let settled_on_average = self.recent.len() == ROTATION_SETTLE_WINDOW
+                        && median.abs() < g.rotation_tolerance_rad;
                     if settled >= 8 || settled_on_average {
                         self.next_phase(Phase::Depth { settled: 0 });
                         command = Command::ZERO;
@@ -372,12 +378,8 @@ impl Controller for AutoEpipolar {
                 };
                 // A median of the last five values first: a frame whose false matches corrupt
                 // the auto-epipole gives a wild τ, which must not kick the robot.
-                self.recent.push(tau);
-                if self.recent.len() > 5 {
-                    self.recent.remove(0);
-                }
-                let mut window = self.recent.clone();
-                let tau_f = self.filter(super::measure::median(&mut window));
+                let median = self.recent_median(tau, 5);
+                let tau_f = self.filter(median);
                 signals.push(("signed_parallelism", tau));
                 signals.push(("signed_parallelism_filtered", tau_f));
                 command.forward_mps = -g.depth_gain * tau_f;
@@ -427,12 +429,8 @@ impl Controller for AutoEpipolar {
                         None => self.parallax_samples.push((*des, vec![sample])),
                     }
                 }
-                self.recent.push(c[0] - d[0]);
-                if self.recent.len() > 5 {
-                    self.recent.remove(0);
-                }
-                let mut window = self.recent.clone();
-                let distance = self.filter(super::measure::median(&mut window));
+                let median = self.recent_median(c[0] - d[0], 5);
+                let distance = self.filter(median);
                 signals.push(("centroid_distance_px", c[0] - d[0]));
                 signals.push(("centroid_distance_filtered_px", distance));
                 // Moving right shifts the image left: slide toward the side the current
